@@ -1,0 +1,101 @@
+r"""The global similarity of a frame: area normalization (Sec. 6.1.2), rigid motion (Alg. 4 l. 12).
+
+A realization fixes a frame only up to a rigid motion (LSCM, BFF and CETM also up to scale). The
+default rule, `Centroid()`, makes t = 0 and t = 1 land exactly on the source and the target:
+
+- translation: the frame's area-weighted centroid `c(X) = sum_f A_f(X) g_f(X) / sum_f A_f(X)`
+  (`g_f` the face's centroid) moves linearly, `c(X_t) = (1 - t) c(V0) + t c(V1)`;
+- rotation: with `phi(X) = arg sum_i w_i conj(V0_i - c(V0)) (X_i - c(X))` the best-fit
+  (weighted Procrustes) rotation angle of `X` relative to the source, `w_i` the source's lumped
+  vertex areas, the frame is turned so that `phi(X_t) = t theta`, `theta = phi(V1)` in (-pi, pi].
+
+`Anchors(vertex, edge)` is the alternative of Chen et al. 2013: one vertex moves linearly from its
+source to its target position and one edge's direction turns by `t` times its total (principal)
+angle. Both rules are part of the differentiable computation.
+"""
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float, Int
+
+from ._soup import triangle_areas
+
+
+def _rotate(X: Array, angle: Array) -> Array:
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    return jnp.stack([c * X[:, 0] - s * X[:, 1], s * X[:, 0] + c * X[:, 1]], axis=1)
+
+
+def area_centroid(X: Float[Array, "V 2"], F: Int[Array, "F 3"]) -> Float[Array, " 2"]:
+    """The area-weighted centroid of the mesh `(X, F)` (its faces' signed areas as weights)."""
+    P = X[F]
+    A = triangle_areas(P)
+    return jnp.sum(A[:, None] * P.mean(axis=1), axis=0) / jnp.sum(A)
+
+
+def lumped_areas(X: Float[Array, "V 2"], F: Int[Array, "F 3"]) -> Float[Array, " V"]:
+    """A third of the area of every face incident to each vertex (the lumped mass)."""
+    A = triangle_areas(X[F]) / 3
+    return jnp.zeros(X.shape[0], dtype=X.dtype).at[F.ravel()].add(jnp.repeat(A, 3))
+
+
+def rotation_angle(
+    X: Float[Array, "V 2"], V0: Float[Array, "V 2"], F: Int[Array, "F 3"], w: Float[Array, " V"]
+) -> Float[Array, ""]:
+    """`phi(X)`: the angle of the weighted best-fit rotation of `X` relative to `V0`."""
+    P = V0 - area_centroid(V0, F)
+    Q = X - area_centroid(X, F)
+    re = jnp.sum(w * (P[:, 0] * Q[:, 0] + P[:, 1] * Q[:, 1]))
+    im = jnp.sum(w * (P[:, 0] * Q[:, 1] - P[:, 1] * Q[:, 0]))
+    return jnp.arctan2(im, re)
+
+
+class AbstractAlignment(eqx.Module):
+    """A rule placing a frame's shape rigidly between the source and the target."""
+
+    def __call__(
+        self,
+        X: Float[Array, "V 2"],
+        V0: Float[Array, "V 2"],
+        V1: Float[Array, "V 2"],
+        F: Int[Array, "F 3"],
+        t: Float[Array, ""],
+    ) -> Float[Array, "V 2"]:
+        raise NotImplementedError
+
+
+class Centroid(AbstractAlignment):
+    """The default rule: centroid moves linearly, best-fit rotation turns by `t theta`."""
+
+    def __call__(self, X, V0, V1, F, t):
+        w = lumped_areas(V0, F)
+        theta = rotation_angle(V1, V0, F, w)
+        phi = rotation_angle(X, V0, F, w)
+        c = (1 - t) * area_centroid(V0, F) + t * area_centroid(V1, F)
+        return _rotate(X - area_centroid(X, F), t * theta - phi) + c
+
+
+class Anchors(AbstractAlignment):
+    """Chen et al. 2013's rule: `vertex` moves linearly; the direction of `edge = (i, j)` turns by
+    `t` times its total angle from source to target (the principal value, in (-pi, pi])."""
+
+    vertex: int = eqx.field(static=True)
+    edge: tuple[int, int] = eqx.field(static=True)
+
+    def __call__(self, X, V0, V1, F, t):
+        i, j = self.edge
+        direction = lambda Y: jnp.arctan2(Y[j, 1] - Y[i, 1], Y[j, 0] - Y[i, 0])
+        a0 = direction(V0)
+        turn = jnp.angle(jnp.exp(1j * (direction(V1) - a0)))
+        angle = a0 + t * turn - direction(X)
+        p = (1 - t) * V0[self.vertex] + t * V1[self.vertex]
+        return _rotate(X - X[self.vertex], angle) + p
+
+
+def normalize_area(
+    X: Float[Array, "V 2"], F: Int[Array, "F 3"], area: Float[Array, ""]
+) -> Float[Array, "V 2"]:
+    """Scales `X` about its centroid so that its total signed area is `area` (Sec. 6.1.2)."""
+    c = area_centroid(X, F)
+    scale = jnp.sqrt(area / jnp.sum(triangle_areas(X[F])))
+    return c + scale * (X - c)

@@ -1,0 +1,78 @@
+r"""ARAP interpolation of Alexa et al. 2000 / Baxter et al. 2008, the paper's baseline (Sec. 7.2).
+
+Each face's Jacobian is split by the polar decomposition `J_f = R(theta_f) S_f` (in complex form
+`R = a / |a|`, `S = R^T J` symmetric positive definite), and interpolated as
+
+    J_f(t) = R(t theta_f) S_f(t),    S_f(t) = (1 - t) I + t S_f   (blend="sqrt", the classic form),
+
+with the stretch blended by the interpolator's `blend` in general (`"log"`: `S^t`, `"linear"`:
+`((1-t) I + t S^2)^(1/2)`, through `jaxinterp.blend_jacobians`, which for a symmetric `S` blends its
+eigenvalues). The angles `theta_f` are made consistent between neighbouring faces (Baxter's
+rotation fix): along a spanning tree of the faces, each angle is its parent's plus the principal
+difference, so rotations beyond pi do not wrap. The frame is the area-weighted least-squares
+(Poisson) realization `min sum_f A_f |grad x - J_f(t)|^2` on the source mesh, placed by the
+interpolator's alignment rule.
+"""
+
+import jax.numpy as jnp
+from jaxtyping import Array, Float, Int
+
+from ._blend import Blend, blend_jacobians
+from ._laplacian import cotangents, edge_laplacian
+from ._linear_solve import CG
+from ._local_global import poisson_rhs, poisson_solve
+from ._realization import AbstractRealization
+
+
+def _wrap(x: Array) -> Array:
+    return x - 2 * jnp.pi * jnp.round(x / (2 * jnp.pi))
+
+
+def consistent_angles(raw: Float[Array, " F"], parent: Int[Array, " F"]) -> Float[Array, " F"]:
+    """Unwraps face angles along the face tree: `theta_f = theta_parent + wrap(raw_f - raw_parent)`.
+
+    Computed by pointer jumping (prefix sums along the tree in `log2(depth)` vectorized steps).
+    """
+    n = raw.shape[0]
+    raw_ext = jnp.concatenate([raw, jnp.zeros(1, dtype=raw.dtype)])
+    anc = jnp.concatenate([parent, jnp.array([n], dtype=parent.dtype)])
+    is_root = anc[:n] == n
+    delta = jnp.where(is_root, raw, _wrap(raw - raw_ext[anc[:n]]))
+    value = jnp.concatenate([delta, jnp.zeros(1, dtype=raw.dtype)])
+    for _ in range(max(1, int(n).bit_length())):
+        value = value + value[anc]
+        anc = anc[anc]
+    return value[:n]
+
+
+def polar_blend(
+    J: Float[Array, "F 2 2"], theta: Float[Array, " F"], t: Array, blend: Blend
+) -> Float[Array, "F 2 2"]:
+    """`R(t theta) blend(S, t)` with `J = R(theta) S` its polar decomposition."""
+    c, s = jnp.cos(theta), jnp.sin(theta)
+    Rt_T = jnp.stack([jnp.stack([c, s], -1), jnp.stack([-s, c], -1)], -2)
+    S = Rt_T @ J
+    S = (S + jnp.swapaxes(S, -1, -2)) / 2
+    ct, st = jnp.cos(t * theta), jnp.sin(t * theta)
+    R = jnp.stack([jnp.stack([ct, -st], -1), jnp.stack([st, ct], -1)], -2)
+    return R @ blend_jacobians(S, t, blend)
+
+
+class Baxter(AbstractRealization):
+    """Baxter et al. 2008's ARAP interpolation (see the module docstring); `cg`: CG options."""
+
+    cg: CG = CG()
+
+    def __call__(self, interp, t):
+        conn = interp.conn
+        J = interp.J
+        raw = jnp.arctan2(J[:, 1, 0] - J[:, 0, 1], J[:, 0, 0] + J[:, 1, 1])
+        theta = consistent_angles(raw, conn.face_parent)
+        Jt = polar_blend(J, theta, t, interp.blend)
+        P0 = interp.V0[conn.F]
+        P0 = P0 - P0[:, :1]
+        cot = cotangents(P0)
+        L = edge_laplacian(cot, conn.face_edges, conn.edges, conn.n_vertices)
+        b = poisson_rhs(Jt, P0, cot, conn.F, conn.n_vertices)
+        X, stats = poisson_solve(L, b, conn.pins[0], interp.V0, self.cg)
+        return X, {"cg_steps": stats.steps, "converged": stats.converged}

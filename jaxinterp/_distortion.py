@@ -1,0 +1,75 @@
+r"""Conformal and area distortion of a map, and the distortion error of a frame (Sec. 3.3, 4)."""
+
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float, Int
+
+from ._blend import face_jacobians, singular_values
+
+
+def distortion(
+    V0: Float[ArrayLike, "V 2"], Vt: Float[ArrayLike, "V 2"], F: Int[ArrayLike, "F 3"]
+) -> tuple[Float[Array, " F"], Float[Array, " F"]]:
+    r"""Per-face conformal and area distortion of the map `V0 -> Vt`, Eq. (1) and (11).
+
+    With `lambda_1 >= lambda_2` the eigenvalues of the face's metric `g_f = J_f^T J_f`, i.e. the
+    squared singular values `s1 >= s2` of its Jacobian:
+
+        K_f = sqrt(lambda_1 / lambda_2) = s1 / s2,    D_f = sqrt(lambda_1 lambda_2) = s1 s2.
+
+    Both are 1 for a rigid motion; `K_f = 1` for a similarity; `D_f` is the ratio of face areas.
+    A face flipped by the map (det J < 0) still has positive singular values, so its `K` and `D`
+    are finite; count flips with `jaxinterp.flipped_faces`. Differentiable; where `s1 = s2`,
+    where `K` has a kink, the gradient returned is the zero subgradient.
+
+    **Arguments:**
+
+    - `V0`: reference vertices, shape `(V, 2)`.
+    - `Vt`: deformed vertices, shape `(V, 2)`.
+    - `F`: faces, shape `(F, 3)`.
+
+    **Returns:** `(K, D)`, each of shape `(F,)`.
+    """
+    s1, s2 = singular_values(face_jacobians(V0, Vt, F))
+    s2 = jnp.abs(s2)
+    return s1 / s2, s1 * s2
+
+
+def _dist_to_interval(x: Array, a: Array, b: Array) -> Array:
+    """`Dist(x, [a, b])` of Eq. (5)-(6): zero inside, signed distance to the nearest end outside."""
+    lo = jnp.minimum(a, b)
+    hi = jnp.maximum(a, b)
+    return jnp.where(x < lo, x - lo, jnp.where(x > hi, x - hi, jnp.zeros_like(x)))
+
+
+def distortion_error(
+    V0: Float[ArrayLike, "V 2"],
+    V1: Float[ArrayLike, "V 2"],
+    Vt: Float[ArrayLike, "V 2"],
+    F: Int[ArrayLike, "F 3"],
+) -> tuple[Float[Array, " F"], Float[Array, " F"]]:
+    r"""Per-face distortion error of a frame `Vt` between source `V0` and target `V1`, Eq. (5)-(6).
+
+        K_err = Dist(ln K_t, [0, ln K_phi]),    D_err = Dist(ln D_t, [0, ln D_phi]),
+
+    where `K_t, D_t` are the distortions of `V0 -> Vt` and `K_phi, D_phi` those of `V0 -> V1`
+    (`jaxinterp.distortion`), and `Dist(x, [a, b])` is 0 inside the interval, `x - min(a, b)` below
+    it and `x - max(a, b)` above it (so the errors are signed; take `abs` for magnitudes). Both
+    are symmetric under expansion and contraction, being in log scale. Differentiable.
+
+    **Returns:** `(K_err, D_err)`, each of shape `(F,)`.
+    """
+    K_phi, D_phi = distortion(V0, V1, F)
+    K_t, D_t = distortion(V0, Vt, F)
+    zero = jnp.zeros_like(K_t)
+    K_err = _dist_to_interval(jnp.log(K_t), zero, jnp.log(K_phi))
+    D_err = _dist_to_interval(jnp.log(D_t), zero, jnp.log(D_phi))
+    return K_err, D_err
+
+
+def flipped_faces(V: Float[ArrayLike, "V 2"], F: Int[ArrayLike, "F 3"]) -> Array:
+    """Mask `(F,)` of the faces whose signed area in `V` is not positive (flipped or collapsed)."""
+    V = jnp.asarray(V)
+    P = V[jnp.asarray(F)]
+    e1 = P[:, 1] - P[:, 0]
+    e2 = P[:, 2] - P[:, 0]
+    return e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] <= 0

@@ -1,0 +1,135 @@
+"""Sparse symmetric positive-definite solves in pure JAX: preconditioned conjugate gradients.
+
+The solve goes through `jax.lax.custom_linear_solve`, so `jax.grad` through it costs one more CG
+solve with the same operator (the system is symmetric) instead of a backward pass through the
+iterations, and it composes with `jit` and `vmap`. Its outcome (iterations, relative residual,
+convergence) is returned; `throw=True` turns non-convergence into a run-time error through
+`equinox.error_if` (whose behaviour the environment variable `EQX_ON_ERROR` controls).
+"""
+
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int
+
+
+class CG(eqx.Module):
+    """Options of the conjugate-gradient solver.
+
+    **Arguments:**
+
+    - `rtol`: stop when `||b - A x||_2 <= rtol ||b||_2 + atol`.
+    - `atol`: absolute tolerance (default 0).
+    - `max_steps`: the iteration cap; reaching it without meeting the tolerance is a failure.
+    - `throw`: raise (through `equinox.error_if`) when a solve fails; with `False` the failure is
+      only reported in the returned statistics.
+    """
+
+    rtol: float = 1e-10
+    atol: float = 0.0
+    max_steps: int = 5000
+    throw: bool = eqx.field(static=True, default=True)
+
+    def __check_init__(self):
+        if not (self.rtol >= 0 and self.atol >= 0):
+            raise ValueError("CG tolerances must be non-negative")
+        if self.max_steps < 1:
+            raise ValueError(f"CG max_steps must be at least 1, got {self.max_steps}")
+
+
+class SolveStats(eqx.Module):
+    """The outcome of one linear solve: `steps`, relative `residual` and `converged`."""
+
+    steps: Int[Array, ""]
+    residual: Float[Array, ""]
+    converged: Bool[Array, ""]
+
+
+def _vdot(x: Array, y: Array) -> Array:
+    return jnp.sum(x * y)
+
+
+def _pcg(
+    matvec: Callable[[Array], Array],
+    b: Array,
+    x0: Array,
+    inv_diag: Array,
+    options: CG,
+) -> tuple[Array, SolveStats]:
+    """Jacobi-preconditioned CG from `x0`; not differentiable (wrapped by `cg_solve`)."""
+    b_norm = jnp.sqrt(_vdot(b, b))
+    tol = options.rtol * b_norm + options.atol
+    r0 = b - matvec(x0)
+    z0 = inv_diag * r0
+    rz0 = _vdot(r0, z0)
+    rr0 = _vdot(r0, r0)
+
+    def cond(state):
+        _, _, _, _, rr, step = state
+        return (jnp.sqrt(rr) > tol) & (step < options.max_steps)
+
+    def body(state):
+        x, r, p, rz, _, step = state
+        Ap = matvec(p)
+        pAp = _vdot(p, Ap)
+        alpha = jnp.where(pAp > 0, rz / jnp.where(pAp > 0, pAp, 1.0), 0.0)
+        x = x + alpha * p
+        r = r - alpha * Ap
+        z = inv_diag * r
+        rz_new = _vdot(r, z)
+        beta = jnp.where(rz > 0, rz_new / jnp.where(rz > 0, rz, 1.0), 0.0)
+        p = z + beta * p
+        return x, r, p, rz_new, _vdot(r, r), step + 1
+
+    state = (x0, r0, z0, rz0, rr0, jnp.array(0))
+    x, _, _, _, rr, steps = jax.lax.while_loop(cond, body, state)
+    # Recompute the true residual once: the recursive one drifts.
+    res = jnp.sqrt(_vdot(b - matvec(x), b - matvec(x)))
+    converged = (res <= 10 * tol) & jnp.all(jnp.isfinite(x))
+    rel = res / jnp.where(b_norm > 0, b_norm, 1.0)
+    return x, SolveStats(steps=steps, residual=rel, converged=converged)
+
+
+def cg_solve(
+    matvec: Callable[[Array], Array],
+    b: Float[Array, "..."],
+    *,
+    diagonal: Float[Array, "..."] | None = None,
+    x0: Float[Array, "..."] | None = None,
+    options: CG = CG(),
+) -> tuple[Float[Array, "..."], SolveStats]:
+    r"""Solves `A x = b` for a symmetric positive-definite `A` given by `matvec`.
+
+    Jacobi preconditioning with `diagonal` (the diagonal of `A`) when given. Gradients are
+    implicit (`jax.lax.custom_linear_solve`): the backward pass solves `A^T y = g` with `A = A^T`.
+    `x0` warm-starts the forward solve only (it carries no gradient).
+
+    **Returns:** `(x, stats)`; when `options.throw`, a failed solve raises at run time.
+    """
+    inv_diag = (
+        jnp.ones_like(b)
+        if diagonal is None
+        else jax.lax.stop_gradient(jnp.where(diagonal > 0, 1 / diagonal, 1.0))
+    )
+    start = jnp.zeros_like(b) if x0 is None else jax.lax.stop_gradient(x0)
+
+    def solve(mv, rhs):
+        return _pcg(mv, rhs, start, inv_diag, options)
+
+    def transpose_solve(mv, rhs):
+        return _pcg(mv, rhs, jnp.zeros_like(rhs), inv_diag, options)
+
+    x, stats = jax.lax.custom_linear_solve(
+        matvec, b, solve, transpose_solve, symmetric=True, has_aux=True
+    )
+    if options.throw:
+        x = eqx.error_if(
+            x,
+            ~stats.converged,
+            "conjugate gradients did not converge within max_steps (or produced a non-finite "
+            "value); raise CG(max_steps=...) or loosen rtol, or pass throw=False to get the "
+            "status instead",
+        )
+    return x, stats

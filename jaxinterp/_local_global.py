@@ -1,0 +1,237 @@
+r"""Local/Global ARAP and AEAP realization of a triangle soup (Sec. 6.1.3, Alg. 4 lines 10-11).
+
+The Local/Global parameterization of Liu et al. 2008 with the paper's three modifications: the
+soup `M_soup` of the blended triangles replaces the flattened 3D mesh, LSCM with `Delta_cor` gives
+the initial embedding, and `Delta_cor` with the soup's angles is the global step's operator.
+
+- Local step: per face, the Jacobian `J_f` of the map soup -> current embedding is projected:
+  ARAP, Eq. (18): both singular values set to 1, the closest rotation `a / |a|` (complex form);
+  AEAP, Eq. (20): both divided by `sqrt(s1 s2)`, i.e. `T_f = J_f / sqrt(det J_f)`.
+- Global step: `Delta_cor x = b`, `b_i = sum_f sum_{edges (i,j) of f} w_fij T_f (p_i - p_j)`,
+  the minimizer of `sum_f sum_c (cot_fc / 2) |x_i - x_j - T_f (p_i - p_j)|^2`.
+- Energies: ARAP Eq. (19) `sum_f A_f ((s1 - 1)^2 + (s2 - 1)^2)`; AEAP Eq. (21)
+  `sum_f A_f (s1/s2 + s2/s1) (sqrt(s1 s2) - 1)^2`, `A_f` the soup triangle's area.
+
+The iteration is a fixed point `x = G(x)` solved by `optimistix.fixed_point` with an implicit
+adjoint (a matrix-free GMRES, never a dense LU: DESIGN.md pitfall 4), so `jax.grad` costs one
+adjoint solve rather than a backward pass through the iterations. `G` is equivariant under rigid
+motions, which would make `I - dG/dx` singular (pitfall 3): the gauge is fixed inside `G` by
+removing the weighted mean and turning the best-fit rotation relative to the initial embedding
+to zero after every global step. The global step's CG is warm-started from the current iterate
+with a tolerance far below the outer one (pitfall 5).
+"""
+
+from typing import Literal
+
+import equinox as eqx
+import jax.numpy as jnp
+import lineax as lx
+import optimistix as optx
+from jaxtyping import Array, Float
+
+from ._align import normalize_area
+from ._blend import singular_values
+from ._connectivity import Connectivity
+from ._fixed_point import Anderson, FixedPointIteration, solve_fixed_point
+from ._laplacian import EdgeLaplacian, cotangents, edge_laplacian
+from ._linear_solve import CG, SolveStats, cg_solve
+from ._lscm import lscm
+from ._realization import AbstractRealization
+from ._soup import triangle_areas
+
+
+def _edge_matrix(P: Float[Array, "F 3 2"]) -> Float[Array, "F 2 2"]:
+    return jnp.stack([P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]], axis=-1)
+
+
+def soup_jacobians(X: Float[Array, "V 2"], P: Float[Array, "F 3 2"], F) -> Float[Array, "F 2 2"]:
+    """Jacobians of the per-face maps from the soup triangles `P` to the embedding `X`."""
+    Ep = _edge_matrix(P)
+    Ex = _edge_matrix(X[F])
+    det = Ep[:, 0, 0] * Ep[:, 1, 1] - Ep[:, 0, 1] * Ep[:, 1, 0]
+    inv = (
+        jnp.stack(
+            [
+                jnp.stack([Ep[:, 1, 1], -Ep[:, 0, 1]], axis=-1),
+                jnp.stack([-Ep[:, 1, 0], Ep[:, 0, 0]], axis=-1),
+            ],
+            axis=-2,
+        )
+        / det[:, None, None]
+    )
+    return Ex @ inv
+
+
+def local_step(J: Float[Array, "F 2 2"], mode: str) -> Float[Array, "F 2 2"]:
+    """The projected Jacobians of Eq. (18) (`"arap"`) or Eq. (20) (`"aeap"`)."""
+    if mode == "arap":
+        a_re = (J[:, 0, 0] + J[:, 1, 1]) / 2
+        a_im = (J[:, 1, 0] - J[:, 0, 1]) / 2
+        r = jnp.hypot(a_re, a_im)
+        c, s = a_re / r, a_im / r
+        return jnp.stack([jnp.stack([c, -s], -1), jnp.stack([s, c], -1)], -2)
+    det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
+    return J / jnp.sqrt(jnp.abs(det))[:, None, None]
+
+
+def local_global_energy(
+    X: Float[Array, "V 2"], P: Float[Array, "F 3 2"], F, mode: str
+) -> Float[Array, ""]:
+    """The energy of Eq. (19) (ARAP) or Eq. (21) (AEAP) of the embedding `X` of the soup `P`."""
+    s1, s2 = singular_values(soup_jacobians(X, P, F))
+    A = triangle_areas(P)
+    if mode == "arap":
+        return jnp.sum(A * ((s1 - 1) ** 2 + (s2 - 1) ** 2))
+    return jnp.sum(A * (s1 / s2 + s2 / s1) * (jnp.sqrt(jnp.abs(s1 * s2)) - 1) ** 2)
+
+
+def poisson_rhs(
+    T: Float[Array, "F 2 2"], P: Float[Array, "F 3 2"], cot: Float[Array, "F 3"], F, n: int
+) -> Float[Array, "V 2"]:
+    """The divergence `b` of the per-face target Jacobians `T` with the cotan weights `cot / 2`."""
+    i = jnp.roll(F, -1, axis=1)  # corner c's opposite edge runs i -> j
+    j = jnp.roll(F, 1, axis=1)
+    d = jnp.roll(P, -1, axis=1) - jnp.roll(P, 1, axis=1)  # p_i - p_j, (F, 3, 2)
+    flux = 0.5 * cot[..., None] * jnp.einsum("fab,fcb->fca", T, d)
+    b = jnp.zeros((n, 2), dtype=P.dtype)
+    return b.at[i.ravel()].add(flux.reshape(-1, 2)).at[j.ravel()].add(-flux.reshape(-1, 2))
+
+
+def poisson_solve(
+    L: EdgeLaplacian, b: Float[Array, "V 2"], pin: Array, x0: Array, options: CG
+) -> tuple[Float[Array, "V 2"], SolveStats]:
+    """Solves `L x = b` with vertex `pin` held at 0 (the translation gauge): `(x, stats)`."""
+    free = jnp.ones((L.n_vertices, 1)).at[pin].set(0.0)
+
+    def matvec(v):
+        return free * L.mv(free * v) + (1 - free) * v
+
+    diag = free * L.diagonal()[:, None] + (1 - free)
+    return cg_solve(matvec, free * b, diagonal=diag, x0=free * (x0 - x0[pin]), options=options)
+
+
+def _fix_gauge(X: Array, ref: Array, w: Array) -> Array:
+    """Removes the `w`-weighted mean and the best-fit rotation relative to `ref` (centered)."""
+    X = X - jnp.sum(w[:, None] * X, axis=0) / jnp.sum(w)
+    re = jnp.sum(w * (ref[:, 0] * X[:, 0] + ref[:, 1] * X[:, 1]))
+    im = jnp.sum(w * (ref[:, 0] * X[:, 1] - ref[:, 1] * X[:, 0]))
+    r = jnp.hypot(re, im)
+    c, s = re / r, -im / r
+    return jnp.stack([c * X[:, 0] - s * X[:, 1], s * X[:, 0] + c * X[:, 1]], axis=1)
+
+
+class _Args(eqx.Module):
+    P: Array
+    cot: Array
+    L: EdgeLaplacian
+    ref: Array
+    w: Array
+    conn: Connectivity
+
+
+class LocalGlobal(AbstractRealization):
+    r"""Local/Global ARAP or AEAP realization of the blended soup (Sec. 6.1.3).
+
+    **Arguments:**
+
+    - `mode`: `"arap"` (Eq. 18-19) or `"aeap"` (Eq. 20-21).
+    - `rtol`: stop when an iteration moves no vertex by more than `rtol` times the frame's size
+      (its largest coordinate about its centroid).
+    - `max_steps`: the iteration cap. Not converging within it is reported in the frame's
+      statistics (`"converged"`), and raised at run time when `throw`.
+    - `accelerate`: Anderson acceleration (safeguarded, so the energy still never rises) when
+      True, plain Local/Global iteration when False; see `benchmarks/` for the comparison.
+    - `memory`: Anderson's history length.
+    - `cg`: options of the inner CG solves; its `rtol` should stay well below `rtol`.
+    - `adjoint_rtol`, `adjoint_max_steps`: the GMRES of the implicit adjoint.
+    - `adjoint`: replaces the implicit adjoint, e.g. `optimistix.RecursiveCheckpointAdjoint()` to
+      differentiate the unrolled iterations (for checking; much more expensive).
+    - `throw`: raise (through `equinox.error_if`) when the iteration does not converge.
+
+    Frame statistics: `"iterations"`, `"energy"` (Eq. 19 or 21 at the result),
+    `"initial_energy"` (at the LSCM start), `"converged"`, `"lscm_cg_steps"`.
+    """
+
+    mode: Literal["arap", "aeap"] = eqx.field(static=True, default="arap")
+    rtol: float = 1e-7
+    max_steps: int = eqx.field(static=True, default=1000)
+    accelerate: bool = eqx.field(static=True, default=True)
+    memory: int = eqx.field(static=True, default=5)
+    cg: CG = CG(rtol=1e-12)
+    adjoint_rtol: float = 1e-10
+    adjoint_max_steps: int = eqx.field(static=True, default=500)
+    adjoint: optx.AbstractAdjoint | None = None
+    throw: bool = eqx.field(static=True, default=True)
+
+    def __check_init__(self):
+        if self.mode not in ("arap", "aeap"):
+            raise ValueError(f"mode must be 'arap' or 'aeap', got {self.mode!r}")
+
+    def solver(self) -> optx.AbstractFixedPointSolver:
+        if not self.accelerate:
+            return FixedPointIteration(rtol=self.rtol)
+        objective = lambda X, args: local_global_energy(X, args.P, args.conn.F, self.mode)
+        return Anderson(rtol=self.rtol, memory=self.memory, objective=objective)
+
+    def step(self, X: Array, args: _Args) -> Array:
+        """One Local/Global iteration `G(X)`, gauge fixed."""
+        conn = args.conn
+        T = local_step(soup_jacobians(X, args.P, conn.F), self.mode)
+        b = poisson_rhs(T, args.P, args.cot, conn.F, conn.n_vertices)
+        Y, _ = poisson_solve(args.L, b, conn.pins[0], X, self.cg)
+        return _fix_gauge(Y, args.ref, args.w)
+
+    def initial(self, interp, t) -> tuple[Array, _Args, dict[str, Array]]:
+        """The LSCM start (gauge fixed) and the iteration's fixed arguments."""
+        conn = interp.conn
+        P = interp.soup(t)
+        cot = cotangents(P)
+        L = edge_laplacian(cot, conn.face_edges, conn.edges, conn.n_vertices)
+        X0, stats = lscm(L, conn, conn.pins, interp.V0[conn.pins], x0=interp.V0, options=self.cg)
+        X0 = normalize_area(X0, conn.F, jnp.sum(triangle_areas(P)))
+        w = (
+            jnp.zeros(conn.n_vertices, dtype=P.dtype)
+            .at[conn.F.ravel()]
+            .add(jnp.repeat(triangle_areas(P) / 3, 3))
+        )
+        ref = X0 - jnp.sum(w[:, None] * X0, axis=0) / jnp.sum(w)
+        args = _Args(P=P, cot=cot, L=L, ref=ref, w=w, conn=conn)
+        return ref, args, {"lscm_cg_steps": stats.steps}
+
+    def __call__(self, interp, t):
+        X0, args, stats = self.initial(interp, t)
+        adjoint = self.adjoint or optx.ImplicitAdjoint(
+            linear_solver=lx.GMRES(
+                rtol=self.adjoint_rtol, atol=0.0, max_steps=self.adjoint_max_steps, restart=50
+            )
+        )
+        X, steps, converged = solve_fixed_point(
+            self.step, X0, args, solver=self.solver(), max_steps=self.max_steps, adjoint=adjoint
+        )
+        if self.throw:
+            X = eqx.error_if(
+                X,
+                ~converged,
+                f"Local/Global {self.mode.upper()} did not converge within max_steps="
+                f"{self.max_steps} (rtol={self.rtol}); raise max_steps, loosen rtol, or pass "
+                "throw=False to read the status from the frame's stats",
+            )
+        energy = local_global_energy(X, args.P, args.conn.F, self.mode)
+        initial_energy = local_global_energy(X0, args.P, args.conn.F, self.mode)
+        return X, {
+            **stats,
+            "iterations": steps,
+            "energy": energy,
+            "initial_energy": initial_energy,
+            "converged": converged,
+        }
+
+
+def arap() -> LocalGlobal:
+    """`LocalGlobal("arap")` with default options (the string `"arap"`)."""
+    return LocalGlobal(mode="arap")
+
+
+def aeap() -> LocalGlobal:
+    """`LocalGlobal("aeap")` with default options (the string `"aeap"`)."""
+    return LocalGlobal(mode="aeap")

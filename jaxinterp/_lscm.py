@@ -1,0 +1,116 @@
+r"""Least-squares conformal maps with a given Laplacian (Sec. 6.1.2).
+
+The conformal energy of a map `u = x + i y` of the mesh is the Dirichlet energy minus the signed
+area of the image,
+
+    E_C(u) = (x^T L x + y^T L y) / 2 - A(u),
+    A(u) = 1/2 sum_{(i, j) on the boundary} (x_i y_j - x_j y_i),
+
+where the boundary edges run with the mesh on their left (holes included). With `L = Delta_cor`
+the per-face inequality "Dirichlet energy >= area" holds for every soup triangle, so `E_C >= 0`
+and its Hessian
+
+    H u = (L x - C y, L y + C x),   (C x)_i = (x_{next(i)} - x_{prev(i)}) / 2 on the boundary,
+
+is symmetric positive semi-definite, with the translations (and, for a compatible soup, the
+similarities) in its kernel. Pinning two vertices removes the similarities; the pinned solve is
+symmetric positive definite and is done by conjugate gradients (`jaxinterp.CG`).
+"""
+
+import jax.numpy as jnp
+from jaxtyping import Array, Float, Int
+
+from ._align import normalize_area
+from ._connectivity import Connectivity
+from ._laplacian import EdgeLaplacian, cotangents, edge_laplacian
+from ._linear_solve import CG, SolveStats, cg_solve
+from ._realization import AbstractRealization
+from ._soup import triangle_areas
+
+
+def corner_laplacian(P: Float[Array, "F 3 2"], conn: Connectivity) -> EdgeLaplacian:
+    """The corner Laplace-Beltrami operator `Delta_cor` of the soup triangles `P` (Sec. 6.1.1)."""
+    return edge_laplacian(cotangents(P), conn.face_edges, conn.edges, conn.n_vertices)
+
+
+def boundary_area(u: Float[Array, "V 2"], conn: Connectivity) -> Float[Array, ""]:
+    """The signed area `A(u)` enclosed by the image of the boundary loops."""
+    p, q = u[conn.boundary], u[conn.boundary_next]
+    return 0.5 * jnp.sum(p[:, 0] * q[:, 1] - q[:, 0] * p[:, 1])
+
+
+def conformal_energy(
+    u: Float[Array, "V 2"], L: EdgeLaplacian, conn: Connectivity
+) -> Float[Array, ""]:
+    """The LSCM energy `E_C(u) = u^T L u / 2 - A(u)` (zero exactly for a conformal map)."""
+    return L.energy(u) - boundary_area(u, conn)
+
+
+def _hessian_mv(u: Float[Array, "V 2"], L: EdgeLaplacian, conn: Connectivity) -> Array:
+    Lu = L.mv(u)
+    b, n, p = conn.boundary, conn.boundary_next, conn.boundary_prev
+    Cu = jnp.zeros_like(u).at[b].add(0.5 * (u[n] - u[p]))
+    return jnp.stack([Lu[:, 0] - Cu[:, 1], Lu[:, 1] + Cu[:, 0]], axis=1)
+
+
+def lscm(
+    L: EdgeLaplacian,
+    conn: Connectivity,
+    pins: Int[Array, " 2"],
+    pin_positions: Float[Array, "2 2"],
+    *,
+    x0: Float[Array, "V 2"] | None = None,
+    options: CG = CG(),
+) -> tuple[Float[Array, "V 2"], SolveStats]:
+    r"""Minimizes the conformal energy `E_C` with two vertices pinned.
+
+    The pinned rows and columns are replaced by the identity, so the system stays symmetric:
+    `(P H P + I - P) u = -P H u_pins`, with `P` the projection onto the free vertices.
+
+    **Arguments:**
+
+    - `L`: the Laplacian (the corner Laplacian `Delta_cor` of a soup, or a cotan Laplacian).
+    - `conn`: the mesh connectivity (for the boundary loops).
+    - `pins`: two distinct vertex indices; `pin_positions` `(2, 2)` their positions.
+    - `x0`: warm start; `options`: the CG options.
+
+    **Returns:** `(u, stats)`, `u` of shape `(V, 2)`. The result is exact up to a similarity
+    of the pins: moving them by a similarity moves the solution by the same similarity.
+    """
+    free = jnp.ones((conn.n_vertices, 1)).at[pins].set(0.0)
+    fixed = jnp.zeros((conn.n_vertices, 2)).at[pins].set(pin_positions)
+
+    def matvec(v):
+        return free * _hessian_mv(free * v, L, conn) + (1 - free) * v
+
+    rhs = -free * _hessian_mv(fixed, L, conn)
+    diag = free * L.diagonal()[:, None] + (1 - free)
+    start = None if x0 is None else free * x0
+    v, stats = cg_solve(matvec, rhs, diagonal=diag, x0=start, options=options)
+    return free * v + fixed, stats
+
+
+class LSCM(AbstractRealization):
+    """Conformal realization (Sec. 6.1.2): LSCM with the corner Laplacian of the soup.
+
+    The two pins are the interpolator's (two far-apart outer-boundary vertices) at their source
+    positions; the result is then scaled to the soup's total area and placed by the alignment
+    rule. At t = 0 and t = 1 the soup is compatible and conformal to the source or target, so the
+    frame is the source or the target exactly (up to the CG tolerance).
+
+    **Arguments:** `cg`, the options of the conjugate-gradient solve (`jaxinterp.CG`).
+    """
+
+    cg: CG = CG()
+
+    def __call__(self, interp, t):
+        P = interp.soup(t)
+        conn = interp.conn
+        L = corner_laplacian(P, conn)
+        X, stats = lscm(L, conn, conn.pins, interp.V0[conn.pins], x0=interp.V0, options=self.cg)
+        X = normalize_area(X, conn.F, jnp.sum(triangle_areas(P)))
+        return X, {
+            "cg_steps": stats.steps,
+            "cg_residual": stats.residual,
+            "converged": stats.converged,
+        }

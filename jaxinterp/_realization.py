@@ -1,0 +1,39 @@
+"""Realizations: turning the blended metric (or edge lengths) of a frame into vertex positions.
+
+A realization is an `equinox.Module` holding its options; called with an `Interpolator` and a
+time `t` it returns the frame's shape `X` `(V, 2)` (placed rigidly afterwards by the
+interpolator's alignment rule) and a dict of per-frame statistics. The strings accepted by
+`Interpolator(realize=...)` name the realizations with default options.
+"""
+
+from collections.abc import Callable
+
+import equinox as eqx
+from jaxtyping import Array, Float
+
+
+class AbstractRealization(eqx.Module):
+    """Base class of realizations; see the module docstring."""
+
+    def __call__(self, interp, t: Float[Array, ""]) -> tuple[Float[Array, "V 2"], dict[str, Array]]:
+        raise NotImplementedError
+
+
+def _registry() -> dict[str, Callable[[], AbstractRealization]]:
+    from ._baxter import Baxter
+    from ._local_global import aeap, arap
+    from ._lscm import LSCM
+
+    return {"lscm": LSCM, "arap": arap, "aeap": aeap, "baxter": Baxter}
+
+
+def realization(realize: "str | AbstractRealization") -> AbstractRealization:
+    """The realization named by `realize` (with default options), or `realize` itself."""
+    if isinstance(realize, AbstractRealization):
+        return realize
+    registry = _registry()
+    if realize not in registry:
+        raise ValueError(
+            f"realize must be one of {tuple(registry)} or a realization, got {realize!r}"
+        )
+    return registry[realize]()
