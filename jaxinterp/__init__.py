@@ -5,26 +5,33 @@ Blending" (SIGGRAPH 2025) in JAX: jit-compiled, vmapped over frames and differen
 to `t` and the vertices. Use float64 (`jax.config.update("jax_enable_x64", True)`).
 """
 
-from . import deform as deform
+from . import deform as deform, plot as plot
 from ._align import (
     AbstractAlignment as AbstractAlignment,
     Anchors as Anchors,
     Centroid as Centroid,
 )
 from ._baxter import Baxter as Baxter
+from ._bff import BFF as BFF
 from ._blend import (
     blend_edge_lengths as blend_edge_lengths,
     blend_jacobians as blend_jacobians,
     blend_metrics as blend_metrics,
     face_jacobians as face_jacobians,
 )
+from ._cetm import CETM as CETM
 from ._distortion import (
     distortion as distortion,
     distortion_error as distortion_error,
     flipped_faces as flipped_faces,
 )
 from ._fixed_point import Anderson as Anderson, FixedPointIteration as FixedPointIteration
+from ._flatten import flatten as flatten, flatten_file as flatten_file
 from ._interpolate import Frame as Frame, Interpolator as Interpolator, interpolate as interpolate
+from ._intrinsic import (
+    curvature as curvature,
+    triangle_inequality_violations as triangle_inequality_violations,
+)
 from ._io import (
     MeshFormatError as MeshFormatError,
     load_mesh as load_mesh,
@@ -32,7 +39,7 @@ from ._io import (
     save_mesh as save_mesh,
 )
 from ._laplacian import EdgeLaplacian as EdgeLaplacian
-from ._linear_solve import CG as CG, SolveStats as SolveStats
+from ._linear_solve import CG as CG, Cholesky as Cholesky, SolveStats as SolveStats
 from ._local_global import LocalGlobal as LocalGlobal
 from ._lscm import LSCM as LSCM, corner_laplacian as corner_laplacian
 from ._mesh import (

@@ -86,7 +86,8 @@ class Anchors(AbstractAlignment):
         i, j = self.edge
         direction = lambda Y: jnp.arctan2(Y[j, 1] - Y[i, 1], Y[j, 0] - Y[i, 0])
         a0 = direction(V0)
-        turn = jnp.angle(jnp.exp(1j * (direction(V1) - a0)))
+        d = direction(V1) - a0
+        turn = jnp.arctan2(jnp.sin(d), jnp.cos(d))
         angle = a0 + t * turn - direction(X)
         p = (1 - t) * V0[self.vertex] + t * V1[self.vertex]
         return _rotate(X - X[self.vertex], angle) + p

@@ -120,11 +120,10 @@ def _metric_spectral(mu: Array, delta2: Array, t: Array, blend: Blend) -> tuple[
     return (h1 + h2) / 2, t * (2 * (1 - t) + t * (r1 + r2)) / (r1 + r2)
 
 
-def _as_time(t: ArrayLike) -> Array:
-    t = jnp.asarray(t)
-    if not jnp.issubdtype(t.dtype, jnp.floating):
-        t = t.astype(jnp.result_type(float))
-    return t
+def _as_time(t: ArrayLike, like: Array) -> Array:
+    """`t` as an array of the dtype of `like` (so that a float32 `t` meets float64 data)."""
+    dtype = like.dtype if jnp.issubdtype(like.dtype, jnp.floating) else jnp.result_type(float)
+    return jnp.asarray(t).astype(dtype)
 
 
 def blend_jacobians(
@@ -153,7 +152,7 @@ def blend_jacobians(
     """
     blend = check_blend(blend)
     J = jnp.asarray(J)
-    t = _as_time(t)
+    t = _as_time(t, J)
     a_re = (J[..., 0, 0] + J[..., 1, 1]) / 2
     a_im = (J[..., 1, 0] - J[..., 0, 1]) / 2
     b_re = (J[..., 0, 0] - J[..., 1, 1]) / 2
@@ -197,7 +196,7 @@ def blend_metrics(
     """
     blend = check_blend(blend)
     g = jnp.asarray(g)
-    t = _as_time(t)
+    t = _as_time(t, g)
     mu = (g[..., 0, 0] + g[..., 1, 1]) / 2
     c_re = (g[..., 0, 0] - g[..., 1, 1]) / 2  # g - mu I = [[c_re, c_im], [c_im, -c_re]]
     c_im = (g[..., 0, 1] + g[..., 1, 0]) / 2
@@ -233,7 +232,8 @@ def blend_edge_lengths(
     - `blend`: `"log"`, `"linear"` or `"sqrt"`.
     """
     blend = check_blend(blend)
-    l0, l1, t = jnp.asarray(l0), jnp.asarray(l1), _as_time(t)
+    l0, l1 = jnp.asarray(l0), jnp.asarray(l1)
+    t = _as_time(t, l0)
     if blend == "log":
         return jnp.exp((1 - t) * jnp.log(l0) + t * jnp.log(l1))
     if blend == "linear":

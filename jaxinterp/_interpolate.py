@@ -122,6 +122,7 @@ class Interpolator(eqx.Module):
         else:
             V0, V1, F = check_pair(np.asarray(V0), np.asarray(V1), np.asarray(F))
         self.conn = connectivity(np.asarray(F), np.shape(V0)[0])
+        self.realization.check(self.conn)
         if isinstance(align, Anchors):
             n = self.conn.n_vertices
             idx = [align.vertex, *align.edge]
@@ -145,12 +146,23 @@ class Interpolator(eqx.Module):
         """The soup triangles at `t` (Alg. 4, lines 1-8)."""
         return soup_triangles(self.V0, self.conn.F, self.jacobians(t))
 
-    def solve(self, t: Float[ArrayLike, "*T"]) -> Frame:
-        """The frame(s) at `t` with solver statistics; see the class docstring."""
-        return _solve(self, _check_time(t))
+    def solve(self, t: Float[ArrayLike, "*T"], *, devices=None) -> Frame:
+        """The frame(s) at `t` with solver statistics; see the class docstring.
 
-    def __call__(self, t: Float[ArrayLike, "*T"]) -> Float[Array, "*T V 2"]:
-        return self.solve(t).vertices
+        With `devices` (a sequence of `jax.Device`, or `"all"` for `jax.devices()`), the frames
+        of a 1-D `t` are sharded over the devices: a 1-D `jax.sharding.Mesh` over the frame axis
+        and `jax.shard_map`, each device solving its share of the frames (the times are padded to
+        a multiple of the device count). The result is the same as on one device.
+        """
+        t = _check_time(t)
+        if devices is None:
+            return _solve(self, t)
+        if t.ndim != 1:
+            raise ValueError("sharding over devices needs a 1-D array of times")
+        return _solve_sharded(self, t, tuple(jax.devices() if devices == "all" else devices))
+
+    def __call__(self, t: Float[ArrayLike, "*T"], *, devices=None) -> Float[Array, "*T V 2"]:
+        return self.solve(t, devices=devices).vertices
 
 
 def _frame(interp: Interpolator, t: Array) -> Frame:
@@ -164,6 +176,36 @@ def _solve(interp: Interpolator, t: Array) -> Frame:
     if t.ndim == 0:
         return _frame(interp, t)
     return jax.vmap(_frame, in_axes=(None, 0))(interp, t)
+
+
+def _solve_sharded(interp: Interpolator, t: Array, devices: tuple) -> Frame:
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    n = len(devices)
+    T = t.shape[0]
+    padded = jnp.concatenate([t, jnp.broadcast_to(t[-1:], (-T % n,))])
+    mesh = Mesh(np.asarray(devices), ("frames",))
+    padded = jax.device_put(padded, NamedSharding(mesh, PartitionSpec("frames")))
+    frame = _sharded_solver(mesh)(interp, padded)
+    return jax.tree.map(lambda x: x[:T], frame)
+
+
+def _sharded_solver(mesh):
+    from jax.sharding import PartitionSpec
+
+    @eqx.filter_jit
+    def solve(interp, t):
+        params, static = eqx.partition(interp, eqx.is_array)
+        local = lambda p, ts: jax.vmap(_frame, in_axes=(None, 0))(eqx.combine(p, static), ts)
+        return jax.shard_map(
+            local,
+            mesh=mesh,
+            in_specs=(PartitionSpec(), PartitionSpec("frames")),
+            out_specs=PartitionSpec("frames"),
+            check_vma=False,
+        )(params, t)
+
+    return solve
 
 
 def interpolate(

@@ -133,3 +133,64 @@ def cg_solve(
             "status instead",
         )
     return x, stats
+
+
+class Cholesky(eqx.Module):
+    """Options of the host sparse direct solver (the fast CPU path).
+
+    The matrix is assembled on the host and factored once (a sparse Cholesky factorization from
+    `cholespy` when it is installed, else SciPy's SuperLU), behind `jax.pure_callback`; factors are
+    cached by the matrix's contents, so the iterations of a Local/Global frame, and the backward
+    solve of `jax.grad`, reuse one factorization. Gradients stay implicit
+    (`jax.lax.custom_linear_solve`; the system is symmetric). Works under `jit` and `vmap` (frames
+    are solved one after another on the host); not on accelerators without a host round trip, so
+    `CG` is the default there.
+
+    **Arguments:**
+
+    - `backend`: `"auto"`, `"cholespy"` or `"scipy"`.
+    - `cache_size`: how many factorizations to keep (at least the number of frames solved in
+      one batched call, for Local/Global to reuse them across iterations).
+    """
+
+    backend: str = eqx.field(static=True, default="auto")
+    cache_size: int = eqx.field(static=True, default=256)
+
+    def __check_init__(self):
+        if self.backend not in ("auto", "cholespy", "scipy"):
+            raise ValueError(f"backend must be 'auto', 'cholespy' or 'scipy', got {self.backend!r}")
+
+
+LinearSolver = CG | Cholesky
+
+
+def default_solver() -> LinearSolver:
+    """`Cholesky()` on the CPU backend, `CG()` elsewhere (see the README's measurements)."""
+    return Cholesky() if jax.default_backend() == "cpu" else CG()
+
+
+def spd_solve(
+    matvec: Callable[[Array], Array],
+    b: Float[Array, "..."],
+    *,
+    diagonal: Float[Array, "..."] | None,
+    x0: Float[Array, "..."] | None,
+    options: LinearSolver,
+    host: Callable[[Array], Array],
+) -> tuple[Float[Array, "..."], SolveStats]:
+    """Solves `A x = b` (SPD `A = matvec`) with CG or, for `Cholesky`, the host solve `host(b)`.
+
+    Both are differentiable through `jax.lax.custom_linear_solve`. With `Cholesky` the relative
+    residual is checked after the solve, so a failed factorization is reported like a CG failure.
+    """
+    if isinstance(options, CG):
+        return cg_solve(matvec, b, diagonal=diagonal, x0=x0, options=options)
+    x = jax.lax.custom_linear_solve(matvec, b, lambda mv, rhs: host(rhs), symmetric=True)
+    r = b - matvec(x)
+    b_norm = jnp.sqrt(_vdot(b, b))
+    rel = jnp.sqrt(_vdot(r, r)) / jnp.where(b_norm > 0, b_norm, 1.0)
+    converged = jnp.isfinite(rel) & (rel < 1e-6)
+    x = eqx.error_if(
+        x, ~converged, "the sparse direct solve failed (the matrix is singular or not finite)"
+    )
+    return x, SolveStats(steps=jnp.array(1), residual=rel, converged=converged)

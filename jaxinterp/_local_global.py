@@ -33,8 +33,9 @@ from ._align import normalize_area
 from ._blend import singular_values
 from ._connectivity import Connectivity
 from ._fixed_point import Anderson, FixedPointIteration, solve_fixed_point
+from ._host_solve import host_spd_solve
 from ._laplacian import EdgeLaplacian, cotangents, edge_laplacian
-from ._linear_solve import CG, SolveStats, cg_solve
+from ._linear_solve import CG, LinearSolver, SolveStats, spd_solve
 from ._lscm import lscm
 from ._realization import AbstractRealization
 from ._soup import triangle_areas
@@ -98,7 +99,7 @@ def poisson_rhs(
 
 
 def poisson_solve(
-    L: EdgeLaplacian, b: Float[Array, "V 2"], pin: Array, x0: Array, options: CG
+    L: EdgeLaplacian, b: Float[Array, "V 2"], pin: Array, x0: Array, options: LinearSolver
 ) -> tuple[Float[Array, "V 2"], SolveStats]:
     """Solves `L x = b` with vertex `pin` held at 0 (the translation gauge): `(x, stats)`."""
     free = jnp.ones((L.n_vertices, 1)).at[pin].set(0.0)
@@ -107,7 +108,11 @@ def poisson_solve(
         return free * L.mv(free * v) + (1 - free) * v
 
     diag = free * L.diagonal()[:, None] + (1 - free)
-    return cg_solve(matvec, free * b, diagonal=diag, x0=free * (x0 - x0[pin]), options=options)
+    host = lambda r: host_spd_solve(
+        L.edges, L.weights, jnp.reshape(pin, (1,)), r, n=L.n_vertices, options=options
+    )
+    start = free * (x0 - x0[pin])
+    return spd_solve(matvec, free * b, diagonal=diag, x0=start, options=options, host=host)
 
 
 def _fix_gauge(X: Array, ref: Array, w: Array) -> Array:

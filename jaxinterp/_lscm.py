@@ -22,8 +22,9 @@ from jaxtyping import Array, Float, Int
 
 from ._align import normalize_area
 from ._connectivity import Connectivity
+from ._host_solve import host_spd_solve
 from ._laplacian import EdgeLaplacian, cotangents, edge_laplacian
-from ._linear_solve import CG, SolveStats, cg_solve
+from ._linear_solve import CG, LinearSolver, SolveStats, spd_solve
 from ._realization import AbstractRealization
 from ._soup import triangle_areas
 
@@ -60,7 +61,7 @@ def lscm(
     pin_positions: Float[Array, "2 2"],
     *,
     x0: Float[Array, "V 2"] | None = None,
-    options: CG = CG(),
+    options: LinearSolver = CG(),
 ) -> tuple[Float[Array, "V 2"], SolveStats]:
     r"""Minimizes the conformal energy `E_C` with two vertices pinned.
 
@@ -72,7 +73,7 @@ def lscm(
     - `L`: the Laplacian (the corner Laplacian `Delta_cor` of a soup, or a cotan Laplacian).
     - `conn`: the mesh connectivity (for the boundary loops).
     - `pins`: two distinct vertex indices; `pin_positions` `(2, 2)` their positions.
-    - `x0`: warm start; `options`: the CG options.
+    - `x0`: warm start (CG only); `options`: `jaxinterp.CG` or `jaxinterp.Cholesky`.
 
     **Returns:** `(u, stats)`, `u` of shape `(V, 2)`. The result is exact up to a similarity
     of the pins: moving them by a similarity moves the solution by the same similarity.
@@ -86,7 +87,19 @@ def lscm(
     rhs = -free * _hessian_mv(fixed, L, conn)
     diag = free * L.diagonal()[:, None] + (1 - free)
     start = None if x0 is None else free * x0
-    v, stats = cg_solve(matvec, rhs, diagonal=diag, x0=start, options=options)
+    host = lambda r: host_spd_solve(
+        L.edges,
+        L.weights,
+        pins,
+        r,
+        n=conn.n_vertices,
+        options=options,
+        lscm=True,
+        boundary=conn.boundary,
+        boundary_next=conn.boundary_next,
+        boundary_prev=conn.boundary_prev,
+    )
+    v, stats = spd_solve(matvec, rhs, diagonal=diag, x0=start, options=options, host=host)
     return free * v + fixed, stats
 
 

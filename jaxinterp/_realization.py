@@ -18,13 +18,18 @@ class AbstractRealization(eqx.Module):
     def __call__(self, interp, t: Float[Array, ""]) -> tuple[Float[Array, "V 2"], dict[str, Array]]:
         raise NotImplementedError
 
+    def check(self, conn) -> None:
+        """Raises `ValueError` if the mesh `conn` is one this realization does not support."""
+
 
 def _registry() -> dict[str, Callable[[], AbstractRealization]]:
     from ._baxter import Baxter
+    from ._bff import BFF
+    from ._cetm import CETM
     from ._local_global import aeap, arap
     from ._lscm import LSCM
 
-    return {"lscm": LSCM, "arap": arap, "aeap": aeap, "baxter": Baxter}
+    return {"lscm": LSCM, "arap": arap, "aeap": aeap, "baxter": Baxter, "bff": BFF, "cetm": CETM}
 
 
 def realization(realize: "str | AbstractRealization") -> AbstractRealization:

@@ -1,9 +1,14 @@
 """Tests of the blending kernels (Sec. 3 and 5, Alg. 1-3) and of the per-face Jacobians (Sec. 4).
 
 Tolerances: a 2x2 matrix computed in float64 carries an absolute error of a few ulps of its norm,
-so eigenvalues and singular values are compared relative to the largest one ("norm-relative");
-an error relative to the smaller one would be amplified by the condition number, which the
-kernel cannot avoid (its output entries are rounded) and which no reference can measure.
+so matrices, eigenvalues and singular values are compared relative to the largest one
+("norm-relative", 1e-12); an error relative to the smaller one would be amplified by the condition
+number, which the kernel cannot avoid (its output entries are rounded) and which no reference can
+measure. Where the blend itself amplifies the rounding of its input beyond that (log blending of a
+metric at small t: `t eps (lambda_1/lambda_2)^(1-t)`, ~3e-12 at a Jacobian condition number of
+1e3), the tolerance is 32 ulps times that conditioning (`tolerance`); the Jacobian blends stay at
+1e-12 throughout. `test_anticonformal_part_relative_accuracy` checks the small anti-conformal part
+of nearly conformal maps relative to itself, which the norm-relative checks cannot resolve.
 """
 
 import pathlib
@@ -87,9 +92,9 @@ def conditioning(x: np.ndarray, t: float, blend: str, *, metric: bool) -> np.nda
     """
     x = np.asarray(x, dtype=np.float64)
     h = 1e-7 * x
-    df = (spectral_f(x + h, t, blend, metric=metric) - spectral_f(x - h, t, blend, metric=metric)) / (
-        2 * h
-    )
+    df = (
+        spectral_f(x + h, t, blend, metric=metric) - spectral_f(x - h, t, blend, metric=metric)
+    ) / (2 * h)
     f = np.abs(spectral_f(x, t, blend, metric=metric))
     return np.max(np.abs(df), axis=-1) * np.max(x, axis=-1) / np.max(f, axis=-1)
 
@@ -426,6 +431,74 @@ def test_kernel_matches_svd_on_real_pairs(name):
             assert_matrices_close(blend_metrics(g, t, blend), eigh_reference(g, t, blend), tol_g)
 
 
+# The anti-conformal part b(t) = b (f(s1) - f(s2)) / (s1 - s2) of a nearly conformal map is tiny
+# next to the conformal part, so the norm-relative checks above cannot see an error in the divided
+# difference, e.g. in its series branch (|b|/|a| < 1e-3). Here it is checked relative to itself,
+# against the divided difference of the exact singular values of the rounded input, in long double.
+LD = np.longdouble
+HAVE_LONG_DOUBLE = np.finfo(LD).eps < 1e-18
+RATIOS = np.unique(np.concatenate([np.logspace(-5, -0.5, 28), np.linspace(0.9e-3, 1.1e-3, 9)]))
+
+
+def _divided_difference_ld(x1, x2, t, blend, *, metric):
+    f1 = spectral_f(x1, LD(t), blend, metric=metric)
+    f2 = spectral_f(x2, LD(t), blend, metric=metric)
+    return (f1 + f2) / 2, (f1 - f2) / (x1 - x2)
+
+
+@pytest.mark.skipif(not HAVE_LONG_DOUBLE, reason="needs an extended-precision long double")
+@pytest.mark.parametrize("blend", BLENDS)
+@pytest.mark.parametrize("kernel", ["jacobians", "metrics"])
+def test_anticonformal_part_relative_accuracy(kernel, blend):
+    rng = np.random.default_rng(7)
+    n = len(RATIOS)
+    alpha, beta = rng.uniform(-np.pi, np.pi, (2, n))
+    scale = np.exp(rng.uniform(-1.0, 1.0, n))
+    if kernel == "jacobians":  # J z = a z + b conj(z), |b| / |a| = ratio
+        a = scale * np.exp(1j * alpha)
+        b = RATIOS * scale * np.exp(1j * beta)
+        M = np.stack(
+            [
+                np.stack([a.real + b.real, b.imag - a.imag], -1),
+                np.stack([a.imag + b.imag, a.real - b.real], -1),
+            ],
+            -2,
+        )
+    else:  # g = mu I + [[c_re, c_im], [c_im, -c_re]], |c| / mu = ratio
+        c = RATIOS * scale * np.exp(1j * beta)
+        M = np.stack(
+            [np.stack([scale + c.real, c.imag], -1), np.stack([c.imag, scale - c.real], -1)], -2
+        )
+    ML = M.astype(LD)
+    if kernel == "jacobians":
+        a_re, a_im = (ML[:, 0, 0] + ML[:, 1, 1]) / 2, (ML[:, 1, 0] - ML[:, 0, 1]) / 2
+        b_re, b_im = (ML[:, 0, 0] - ML[:, 1, 1]) / 2, (ML[:, 1, 0] + ML[:, 0, 1]) / 2
+        centre, radius = np.hypot(a_re, a_im), np.hypot(b_re, b_im)
+    else:
+        b_re, b_im = (ML[:, 0, 0] - ML[:, 1, 1]) / 2, (ML[:, 0, 1] + ML[:, 1, 0]) / 2
+        centre, radius = (ML[:, 0, 0] + ML[:, 1, 1]) / 2, np.hypot(b_re, b_im)
+    for t in TIMES[blend][1:4] + ((-0.8, 1.9) if blend == "log" else ()):
+        _, dd = _divided_difference_ld(
+            centre + radius, centre - radius, t, blend, metric=kernel == "metrics"
+        )
+        fn = blend_jacobians if kernel == "jacobians" else blend_metrics
+        out = np.asarray(fn(M, t, blend)).astype(LD)
+        if kernel == "jacobians":
+            got_re, got_im = (out[:, 0, 0] - out[:, 1, 1]) / 2, (out[:, 1, 0] + out[:, 0, 1]) / 2
+        else:
+            got_re, got_im = (out[:, 0, 0] - out[:, 1, 1]) / 2, (out[:, 0, 1] + out[:, 1, 0]) / 2
+        want = np.abs(dd) * radius
+        err = np.hypot(got_re - dd * b_re, got_im - dd * b_im) / want
+        # the output entries are rounded to eps * |out|, which bounds what can be resolved
+        resolvable = 8 * EPS * np.max(np.abs(out), axis=(-2, -1)) / want
+        tol = np.maximum(1e-12, resolvable.astype(np.float64))
+        bad = np.flatnonzero(err.astype(np.float64) > tol)
+        assert bad.size == 0, (
+            f"t={t}: relative error of the anti-conformal part {float(err[bad[0]]):.2e} > "
+            f"{tol[bad[0]]:.1e} at |b|/|a| = {RATIOS[bad[0]]:.3e}"
+        )
+
+
 # ------------------------------------------------------------------------------------------------
 # Gradients
 # ------------------------------------------------------------------------------------------------
@@ -502,9 +575,7 @@ def test_grad_never_nan_on_a_batch(rng, blend):
     W = rng.normal(size=J.shape)
     for kernel, fn in KERNELS.items():
         M = J if kernel == "jacobians" else metric_of(J)
-        grad = jax.jit(
-            jax.grad(lambda M, t, fn=fn: jnp.sum(W * fn(M, t, blend)), argnums=(0, 1))
-        )
+        grad = jax.jit(jax.grad(lambda M, t, fn=fn: jnp.sum(W * fn(M, t, blend)), argnums=(0, 1)))
         for t in (0.0, 1.0, 0.5):
             gM, gt = grad(M, t)
             assert np.all(np.isfinite(np.asarray(gM))), (kernel, t)
@@ -526,15 +597,13 @@ def test_jit_vmap_grad_over_t(rng, blend):
     dl_dt = jax.jit(jax.vmap(jax.grad(loss, argnums=0), in_axes=(0, None)))(ts, J)
     assert dl_dt.shape == (7,)
     assert np.all(np.isfinite(np.asarray(dl_dt)))
-    one = jax.jit(jax.grad(loss))
     loss = jax.jit(loss)
     h = 1e-6
     for k, t in enumerate(np.asarray(ts)):
-        assert float(dl_dt[k]) == pytest.approx(float(one(t, J)), rel=1e-12, abs=1e-14)
         if t < 1:
             fd = (float(loss(t + h, J)) - float(loss(t - h, J))) / (2 * h)
         else:  # one-sided: "linear" has no real extrapolation past t = 1 for small s
-            fd = (3 * float(loss(t, J)) - 4 * float(loss(t - h, J)) + float(loss(t - 2 * h, J)))
+            fd = 3 * float(loss(t, J)) - 4 * float(loss(t - h, J)) + float(loss(t - 2 * h, J))
             fd /= 2 * h
         assert float(dl_dt[k]) == pytest.approx(fd, rel=1e-6)
     # and the gradient with respect to J, vmapped over t

@@ -5,7 +5,6 @@ Laplacian) for the compatible soups at t = 0 and t = 1, the decomposition `E^T A
 (symmetric PSD) for the blended ones, and a triangle worked by hand.
 """
 
-
 import igl
 import jax
 import jax.numpy as jnp

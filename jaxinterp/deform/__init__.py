@@ -4,6 +4,7 @@ These are NumPy/SciPy input generators (the paper's Sec. 7 targets), not part of
 differentiable path.
 """
 
+from ._arap import arap as arap
 from ._cauchy import (
     cage_around as cage_around,
     cauchy as cauchy,
