@@ -280,14 +280,23 @@ def bench_mesh(label, V0, V1, F, *, repeats: int, batch: int, do_grad: bool) -> 
         fwd = jax.jit(loss)
         a = (t, jnp.asarray(V0), jnp.asarray(V1))
         f_first, f_s, _ = timed(fwd, *a, repeats=repeats)
-        g_first, g_s, _ = timed(grad, *a, repeats=repeats)
-        row(
-            "grad (implicit)",
-            time_s=g_s,
-            compile_s=max(g_first - g_s, 0.0),
-            forward_s=f_s,
-            grad_over_forward=g_s / f_s,
-        )
+        try:
+            g_first, g_s, g = timed(grad, *a, repeats=repeats)
+        except Exception as err:  # noqa: BLE001 -- a failed gradient is a result to report
+            message = str(err).split("\n")
+            reason = next((m for m in message if "Error" in m and "Traceback" not in m), message[0])
+            print(f"{label}: jax.grad failed: {reason.strip()[:200]}")
+            row("grad (implicit)", forward_s=f_s, error=reason.strip()[:120])
+        else:
+            finite = all(bool(jnp.all(jnp.isfinite(x))) for x in g)
+            row(
+                "grad (implicit)",
+                time_s=g_s,
+                compile_s=max(g_first - g_s, 0.0),
+                forward_s=f_s,
+                grad_over_forward=g_s / f_s,
+                error="" if finite else "non-finite gradient",
+            )
 
     # a batch of frames in one vmapped call
     if batch:
@@ -362,6 +371,7 @@ def main(argv=None):
                 "fps",
                 "per_frame_s",
                 "iterations",
+                "error",
             ],
         )
     if opts.json:

@@ -101,13 +101,14 @@ def realizations(max_steps: int, rtol: float | None) -> dict[str, object]:
     from jaxinterp._cetm import CETM
     from jaxinterp._lscm import LSCM
 
-    def cg(default: CG) -> CG:
-        return CG(rtol=default.rtol if rtol is None else rtol, max_steps=max_steps)
+    def cg(default: float) -> CG:
+        return CG(rtol=default if rtol is None else rtol, max_steps=max_steps)
 
+    newton = CG(rtol=1e-8, max_steps=max_steps, throw=False)
     return {
-        "lscm": LSCM(cg=cg(LSCM().cg)),
-        "bff": BFF(cg=cg(BFF().cg)),
-        "cetm": CETM(cg=cg(CETM().cg), newton_cg=CG(rtol=1e-8, max_steps=max_steps, throw=False)),
+        "lscm": LSCM(solver=cg(1e-10)),
+        "bff": BFF(solver=cg(1e-12)),
+        "cetm": CETM(solver=cg(1e-12), newton_solver=newton),
     }
 
 

@@ -6,12 +6,12 @@
 For each mesh size (a `triangle` quality triangulation of a unit-area disk, about `--sizes` faces,
 deformed by a smooth non-conformal map turned by 1 rad):
 
-- ours: `Interpolator(V0, V1, F, blend="log", realize=LSCM(cg=CG(max_steps=--max-steps)))` (the
+- ours: `Interpolator(V0, V1, F, blend="log", realize=LSCM(solver=CG(max_steps=--max-steps)))` (the
   default CG options otherwise; Jacobi-preconditioned CG); the first call `interp(0.5)`
   (tracing + compilation + one run) is reported apart as `compile_s`, then `frame_s` is the median
   of `--repeats` steady-state calls `interp(0.37)` blocked with `block_until_ready`. `cg_steps` are
   the conjugate-gradient iterations of that frame.
-- chol (when the library has `jaxinterp.Cholesky`): the same frame with `LSCM(cg=Cholesky())`,
+- chol (when the library has `jaxinterp.Cholesky`): the same frame with `LSCM(solver=Cholesky())`,
   the host sparse direct solver behind `jax.pure_callback`, each timed frame at a new `t` (no
   factor-cache hits); `chol_diff` is its distance to the CG frame.
 - batch: `interp(jnp.linspace(0, 1, B))` (one vmapped call, compile apart) against `B` single calls
@@ -215,7 +215,7 @@ def bench(n_faces: int, repeats: int, batch: int, batch_max_faces: int, max_step
     print(f"-- {F.shape[0]} faces, {V0.shape[0]} vertices", flush=True)
 
     start = time.perf_counter()
-    realize = LSCM(cg=CG(max_steps=max_steps))
+    realize = LSCM(solver=CG(max_steps=max_steps))
     interp = Interpolator(V0, V1, F, blend="log", realize=realize)
     row["setup_s"] = time.perf_counter() - start
     row["compile_s"] = first_call_time(interp, 0.5)
@@ -228,7 +228,7 @@ def bench(n_faces: int, repeats: int, batch: int, batch_max_faces: int, max_step
 
     # Ours with the host sparse direct solver, where the library has one (jaxinterp.Cholesky).
     if hasattr(_linear_solve, "Cholesky"):
-        chol = Interpolator(V0, V1, F, blend="log", realize=LSCM(cg=_linear_solve.Cholesky()))
+        chol = Interpolator(V0, V1, F, blend="log", realize=LSCM(solver=_linear_solve.Cholesky()))
         first_call_time(chol, 0.5)
         # Distinct times, so that no frame hits the factor cache of an earlier one.
         times = iter(np.linspace(0.2, 0.8, 4 * repeats + 8))

@@ -14,12 +14,13 @@ difference, so rotations beyond pi do not wrap. The frame is the area-weighted l
 interpolator's alignment rule.
 """
 
+import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
 from ._blend import Blend, blend_jacobians
 from ._laplacian import cotangents, edge_laplacian
-from ._linear_solve import CG
+from ._linear_solve import LinearSolver, default_solver
 from ._local_global import poisson_rhs, poisson_solve
 from ._realization import AbstractRealization
 
@@ -59,9 +60,12 @@ def polar_blend(
 
 
 class Baxter(AbstractRealization):
-    """Baxter et al. 2008's ARAP interpolation (see the module docstring); `cg`: CG options."""
+    """Baxter et al. 2008's ARAP interpolation (see the module docstring).
 
-    cg: CG = CG()
+    **Arguments:** `solver`, the linear solver of the Poisson solve (as for `jaxinterp.LSCM`).
+    """
+
+    solver: LinearSolver = eqx.field(default_factory=default_solver)
 
     def __call__(self, interp, t):
         conn = interp.conn
@@ -74,5 +78,5 @@ class Baxter(AbstractRealization):
         cot = cotangents(P0)
         L = edge_laplacian(cot, conn.face_edges, conn.edges, conn.n_vertices)
         b = poisson_rhs(Jt, P0, cot, conn.F, conn.n_vertices)
-        X, stats = poisson_solve(L, b, conn.pins[0], interp.V0, self.cg)
+        X, stats = poisson_solve(L, b, conn.pins[0], interp.V0, self.solver)
         return X, {"cg_steps": stats.steps, "converged": stats.converged}

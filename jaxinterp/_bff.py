@@ -34,6 +34,7 @@ callers who want it earlier). Blended lengths that break the triangle inequality
 (`equinox` error naming the first face; see `jaxinterp._intrinsic`).
 """
 
+import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
@@ -50,8 +51,8 @@ from ._intrinsic import (
     intrinsic_laplacian,
     triangle_inequality,
 )
-from ._laplacian import EdgeLaplacian
-from ._linear_solve import CG, SolveStats, cg_solve
+from ._laplacian import solve_pinned
+from ._linear_solve import CG, LinearSolver, tight_solver
 from ._realization import AbstractRealization
 
 # Angle residuals below this (radians) are rounding noise: absolute floor of the solves whose
@@ -59,8 +60,10 @@ from ._realization import AbstractRealization
 ANGLE_ATOL = 1e-14
 
 
-def angle_options(options: CG) -> CG:
-    """`options` with `atol` raised to `ANGLE_ATOL` (for right-hand sides made of angles)."""
+def angle_options(options: LinearSolver) -> LinearSolver:
+    """For right-hand sides made of angles: a `CG`'s `atol` raised to `ANGLE_ATOL`."""
+    if not isinstance(options, CG):
+        return options
     return CG(
         rtol=options.rtol,
         atol=max(options.atol, ANGLE_ATOL),
@@ -72,25 +75,6 @@ def angle_options(options: CG) -> CG:
 def interior_mask(conn: Connectivity, dtype=float) -> Float[Array, " V"]:
     """1 at interior vertices, 0 at boundary vertices."""
     return jnp.ones(conn.n_vertices, dtype=dtype).at[conn.boundary].set(0.0)
-
-
-def dirichlet_solve(
-    L: EdgeLaplacian, free: Float[Array, " V"], rhs: Array, options: CG
-) -> tuple[Array, SolveStats]:
-    """Solves `L_II x_I = rhs_I` (`free` marks `I`), `x = 0` elsewhere; `rhs` `(V,)` or `(V, C)`.
-
-    Symmetric positive definite on a connected mesh with a boundary; CG with Jacobi
-    preconditioning, the fixed rows replaced by the identity.
-    """
-    f = free.reshape(free.shape + (1,) * (rhs.ndim - 1))
-
-    def matvec(v):
-        return f * L.mv(f * v) + (1 - f) * v
-
-    diag = f * L.diagonal().reshape(f.shape) + (1 - f)
-    diag = jnp.broadcast_to(diag, rhs.shape)
-    x, stats = cg_solve(matvec, f * rhs, diagonal=diag, options=options)
-    return f * x, stats
 
 
 def boundary_curve(
@@ -121,7 +105,7 @@ def bff_flatten(
     ell: Float[Array, " E"],
     l_boundary: Float[Array, " B"],
     conn: Connectivity,
-    options: CG = CG(rtol=1e-12),
+    options: LinearSolver = CG(rtol=1e-12),
 ) -> tuple[Float[Array, "V 2"], dict[str, Array]]:
     r"""Flattens the intrinsic mesh with edge lengths `ell` by BFF, `u_B = 0` (module docstring).
 
@@ -133,9 +117,10 @@ def bff_flatten(
       conn.boundary_next[p]` (the same numbers as in `ell`, passed separately because the edge of
       a segment is not looked up inside the computation).
     - `conn`: the connectivity; a single boundary loop.
-    - `options`: the CG options of both solves. The scale-factor solve, whose right-hand side
-      is made of angle defects (scale-free, and at rounding level for a planar mesh), also stops
-      at an absolute residual of `ANGLE_ATOL` radians.
+    - `options`: the linear solver of both solves (`jaxinterp.CG` or `jaxinterp.Cholesky`). With
+      CG, the scale-factor solve, whose right-hand side is made of angle defects (scale-free, and
+      at rounding level for a planar mesh), also stops at an absolute residual of `ANGLE_ATOL`
+      radians.
 
     **Returns:** `(X, stats)`: positions `(V, 2)` up to a rigid motion, and `cg_steps`,
     `converged`, `closure` (the relative closure gap of the uncorrected boundary polygon),
@@ -146,12 +131,12 @@ def bff_flatten(
     free = interior_mask(conn, ell.dtype)
     omega = free * (2 * jnp.pi - theta)
     L = intrinsic_laplacian(lengths, conn)
-    u, s1 = dirichlet_solve(L, free, -omega, angle_options(options))
+    u, s1 = solve_pinned(L, conn.boundary, -omega, options=angle_options(options))
     b = conn.boundary
     k = (jnp.pi - theta)[b] + L.mv(u)[b]
     Xb, closure = boundary_curve(k, l_boundary)
     fixed = jnp.zeros((conn.n_vertices, 2), dtype=ell.dtype).at[b].set(Xb)
-    Xi, s2 = dirichlet_solve(L, free, -L.mv(fixed), options)
+    Xi, s2 = solve_pinned(L, conn.boundary, -L.mv(fixed), options=options)
     X = Xi + fixed
     stats = {
         "cg_steps": s1.steps + s2.steps,
@@ -183,7 +168,8 @@ class BFF(AbstractRealization):
     Use with edge-length blending (Alg. 3; the interpolator's `blend` picks Eq. 15, 16 or 17).
     See the module docstring for the steps. Exact at t = 0 and t = 1 (up to CG tolerance).
 
-    **Arguments:** `cg`: the options of the two CG solves (default `rtol=1e-12`).
+    **Arguments:** `solver`: the linear solver of the two solves (`jaxinterp.Cholesky` on the
+    CPU, else `CG(rtol=1e-12)`).
 
     **Raises:** `ValueError` when first called on a mesh with more than one boundary loop (BFF
     here flattens disks); a run-time error mentioning "triangle inequality" when the blended
@@ -194,7 +180,7 @@ class BFF(AbstractRealization):
     returns).
     """
 
-    cg: CG = CG(rtol=1e-12)
+    solver: LinearSolver = eqx.field(default_factory=tight_solver)
 
     def check(self, conn: Connectivity) -> None:
         """Raises `ValueError` unless the mesh has exactly one boundary loop."""
@@ -210,11 +196,11 @@ class BFF(AbstractRealization):
         conn = interp.conn
         seg = jnp.stack([conn.boundary, conn.boundary_next], axis=1)
         (l_t, _), (ell, lb) = _safe_lengths(interp, t, [conn.edges, seg])
-        X, stats = bff_flatten(ell, lb, conn, self.cg)
+        X, stats = bff_flatten(ell, lb, conn, self.solver)
         X = normalize_area(X, conn.F, jnp.sum(heron_areas(corner_lengths(ell, conn.face_edges))))
         X, bad = check_triangle_inequality(X, corner_lengths(l_t, conn.face_edges))
         stats["triangle_inequality_violations"] = jnp.sum(bad)
         return X, stats
 
 
-__all__ = ["BFF", "bff_flatten", "boundary_curve", "dirichlet_solve", "interior_mask"]
+__all__ = ["BFF", "bff_flatten", "boundary_curve", "interior_mask"]

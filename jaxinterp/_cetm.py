@@ -16,10 +16,11 @@ past degeneracy when a face whose lengths break the triangle inequality gets the
 `(pi, 0, 0)` (`jaxinterp._intrinsic.corner_angles` does that), so a Newton step that overshoots
 is caught by the line search, not by a NaN.
 
-**Newton.** Starting from `u = 0`, each step solves `H d = -g` on the interior vertices by CG
-(an inexact Newton step, `newton_cg_rtol`), then backtracks `s = 1, 1/2, ...` until Armijo's
-condition `E(u + s d) <= E(u) + c s g.d` holds (with an allowance of a few ulps of the energy's
-magnitude, which is what decides near the optimum). It stops when the largest interior angle
+**Newton.** Starting from `u = 0`, each step solves `H d = -g` on the interior vertices with
+`newton_solver` (exactly by the host Cholesky on the CPU; an inexact Newton step by CG elsewhere),
+then backtracks `s = 1, 1/2, ...` until Armijo's condition `E(u + s d) <= E(u) + c s g.d`
+holds (with an allowance of a few ulps of the energy's magnitude, which is what decides near the
+optimum). It stops when the largest interior angle
 defect is below `atol` (radians).
 
 **Gradients.** The loop runs on `stop_gradient` inputs. Its result `u*` is then passed through
@@ -56,7 +57,8 @@ from ._intrinsic import (
     heron_areas,
     intrinsic_laplacian,
 )
-from ._linear_solve import CG, cg_solve
+from ._laplacian import EdgeLaplacian, solve_pinned
+from ._linear_solve import CG, Cholesky, LinearSolver, tight_solver
 from ._lscm import lscm
 from ._realization import AbstractRealization
 
@@ -64,7 +66,7 @@ from ._realization import AbstractRealization
 def _bernoulli(n: int) -> list[Fraction]:
     B = [Fraction(1)]
     for m in range(1, n + 1):
-        B.append(-sum(math.comb(m + 1, k) * B[k] for k in range(m)) / (m + 1))
+        B.append(-sum((math.comb(m + 1, k) * B[k] for k in range(m)), Fraction(0)) / (m + 1))
     return B
 
 
@@ -128,17 +130,11 @@ def cetm_gradient(u: Float[Array, " V"], ell: Float[Array, " E"], conn: Connecti
     return interior_mask(conn, ell.dtype) * (2 * jnp.pi - theta)
 
 
-def _hessian(u: Array, ell: Array, conn: Connectivity):
-    """The Hessian of `E` on the interior block (identity on the boundary rows) and its diagonal."""
+def _hessian(u: Array, ell: Array, conn: Connectivity) -> EdgeLaplacian:
+    """The Hessian of `E`: the cotan Laplacian of the metric `exp(u) ell` (used on the interior
+    block, the boundary rows pinned)."""
     lengths = corner_lengths(_scaled_lengths(ell, u, conn), conn.face_edges)
-    L = intrinsic_laplacian(lengths, conn)
-    free = interior_mask(conn, ell.dtype)
-
-    def matvec(v):
-        return free * L.mv(free * v) + (1 - free) * v
-
-    diag = free * L.diagonal() + (1 - free)
-    return matvec, jnp.where(diag > 0, diag, 1.0)
+    return intrinsic_laplacian(lengths, conn)
 
 
 class _State(eqx.Module):
@@ -156,7 +152,7 @@ def newton(
     *,
     atol: float,
     max_steps: int,
-    newton_cg: CG,
+    newton_solver: LinearSolver,
     armijo: float = 1e-4,
     max_backtracks: int = 40,
 ) -> tuple[Array, dict[str, Array]]:
@@ -169,8 +165,8 @@ def newton(
         return (jnp.max(jnp.abs(s.g)) > atol) & (s.step < max_steps) & ~s.stalled
 
     def body(s: _State):
-        matvec, diag = _hessian(s.u, ell, conn)
-        d, st = cg_solve(matvec, -s.g, diagonal=diag, options=newton_cg)
+        H = _hessian(s.u, ell, conn)
+        d, st = solve_pinned(H, conn.boundary, -s.g, options=newton_solver)
         gd = jnp.sum(s.g * d)
         slack = 64 * eps * _energy_scale(s.u, ell, conn)
 
@@ -211,7 +207,7 @@ def newton(
     residual = jnp.max(jnp.abs(s.g))
     return s.u, {
         "iterations": s.step,
-        "newton_cg_steps": s.cg_steps,
+        "newton_solver_steps": s.cg_steps,
         "residual": residual,
         "energy": s.energy,
         "converged": residual <= atol,
@@ -224,17 +220,17 @@ def cetm_scale_factors(
     *,
     atol: float = 1e-10,
     max_steps: int = 50,
-    newton_cg: CG = CG(rtol=1e-8, throw=False),
-    cg: CG = CG(rtol=1e-12),
+    newton_solver: LinearSolver = CG(rtol=1e-8, throw=False),
+    solver: LinearSolver = CG(rtol=1e-12),
     throw: bool = True,
 ) -> tuple[Float[Array, " V"], dict[str, Array]]:
     """The flattening scale factors `u` (`u = 0` on the boundary) of the edge lengths `ell`, with
     implicit-function-theorem derivatives (module docstring). Returns `(u, stats)`."""
-    u_star, stats = newton(ell, conn, atol=atol, max_steps=max_steps, newton_cg=newton_cg)
+    u_star, stats = newton(ell, conn, atol=atol, max_steps=max_steps, newton_solver=newton_solver)
     u_star = jax.lax.stop_gradient(u_star)
-    matvec, diag = _hessian(u_star, jax.lax.stop_gradient(ell), conn)
+    H = _hessian(u_star, jax.lax.stop_gradient(ell), conn)
     g = cetm_gradient(u_star, ell, conn)  # ~0, carries d/dl
-    du, st = cg_solve(matvec, g, diagonal=diag, options=angle_options(cg))
+    du, st = solve_pinned(H, conn.boundary, g, options=angle_options(solver))
     u = u_star - du
     if throw:
         u = eqx.error_if(
@@ -243,8 +239,12 @@ def cetm_scale_factors(
             "CETM: Newton's method did not flatten the metric (largest angle defect above atol "
             "within max_steps, or the line search failed); raise max_steps or loosen atol",
         )
-    stats = dict(stats, cg_steps=stats["newton_cg_steps"] + st.steps)
+    stats = dict(stats, cg_steps=stats["newton_solver_steps"] + st.steps)
     return u, stats
+
+
+def _newton_default() -> LinearSolver:
+    return Cholesky() if jax.default_backend() == "cpu" else CG(rtol=1e-8, throw=False)
 
 
 class CETM(AbstractRealization):
@@ -258,8 +258,10 @@ class CETM(AbstractRealization):
 
     - `atol`: stop Newton when every interior angle defect is below it (radians).
     - `max_steps`: Newton's iteration cap.
-    - `newton_cg`: the (inexact) CG of the Newton steps (`throw=False`: the line search copes).
-    - `cg`: the CG of the implicit step (the derivative's solve) and of the LSCM layout.
+    - `newton_solver`: the linear solver of the Newton steps: `jaxinterp.Cholesky` on the CPU,
+      else an inexact `CG(rtol=1e-8, throw=False)` (the line search copes).
+    - `solver`: the linear solver of the implicit step (the derivative's solve) and of the LSCM
+      layout (`jaxinterp.Cholesky` on the CPU, else `CG(rtol=1e-12)`).
     - `throw`: raise (through `equinox.error_if`) when Newton does not converge.
 
     **Raises:** a run-time error mentioning "triangle inequality" when the blended lengths of
@@ -273,8 +275,8 @@ class CETM(AbstractRealization):
 
     atol: float = 1e-10
     max_steps: int = eqx.field(static=True, default=50)
-    newton_cg: CG = CG(rtol=1e-8, throw=False)
-    cg: CG = CG(rtol=1e-12)
+    newton_solver: LinearSolver = eqx.field(default_factory=_newton_default)
+    solver: LinearSolver = eqx.field(default_factory=tight_solver)
     throw: bool = eqx.field(static=True, default=True)
 
     def __call__(self, interp, t):
@@ -285,13 +287,13 @@ class CETM(AbstractRealization):
             conn,
             atol=self.atol,
             max_steps=self.max_steps,
-            newton_cg=self.newton_cg,
-            cg=self.cg,
+            newton_solver=self.newton_solver,
+            solver=self.solver,
             throw=self.throw,
         )
         flat = corner_lengths(_scaled_lengths(ell, u, conn), conn.face_edges)
         L = intrinsic_laplacian(flat, conn)
-        X, st = lscm(L, conn, conn.pins, interp.V0[conn.pins], x0=interp.V0, options=self.cg)
+        X, st = lscm(L, conn, conn.pins, interp.V0[conn.pins], x0=interp.V0, options=self.solver)
         X = normalize_area(X, conn.F, jnp.sum(heron_areas(corner_lengths(ell, conn.face_edges))))
         X, bad = check_triangle_inequality(X, corner_lengths(l_t, conn.face_edges))
         X, bad_flat = check_triangle_inequality(X, flat)

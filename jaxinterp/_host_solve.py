@@ -23,7 +23,9 @@ from ._linear_solve import Cholesky
 
 
 class _FactorCache:
-    def __init__(self):
+    """A thread-safe least-recently-used map from a matrix's hash to its factorization."""
+
+    def __init__(self) -> None:
         self._items: collections.OrderedDict = collections.OrderedDict()
         self._lock = threading.Lock()
         self.hits = 0
@@ -140,10 +142,11 @@ def _host(edges, weights, pins, boundary, nxt, prv, b, *, n, lscm, options: Chol
     bb = b.reshape((-1,) + b.shape[-2:])
     out = np.empty(bb.shape)
     backend = _backend(options.backend)
-    structure = hashlib.blake2b(edges.tobytes() + boundary.tobytes(), digest_size=16).digest()
+    # The factor depends on the structure (edges, boundary, size, kind), weights and pins.
+    structure = edges.tobytes() + boundary.tobytes() + repr((n, lscm, backend)).encode()
     for k in range(bb.shape[0]):
-        key = (structure, n, lscm, backend, wb[k].tobytes(), pb[k].tobytes())
-        key = hashlib.blake2b(repr(key[:4]).encode() + key[4] + key[5], digest_size=20).digest()
+        content = structure + wb[k].tobytes() + pb[k].tobytes()
+        key = hashlib.blake2b(content, digest_size=20).digest()
 
         def make(k=k):
             A = _assemble(edges, wb[k], n, boundary, nxt, prv, pb[k], lscm)

@@ -72,7 +72,7 @@ class Interpolator(eqx.Module):
     - `F`: faces `(F, 3)`; re-oriented counter-clockwise with respect to `V0`.
     - `blend`: `"log"` (Eq. 3, 12, 16), `"linear"` (Eq. 2, 13, 15) or `"sqrt"` (Eq. 4, 14, 17).
     - `realize`: `"lscm"`, `"arap"`, `"aeap"`, `"baxter"`, `"bff"`, `"cetm"`, or a realization
-      object with its options (e.g. `jaxinterp.LSCM(cg=jaxinterp.CG(rtol=1e-12))`).
+      object with its options (e.g. `jaxinterp.LSCM(solver=jaxinterp.CG(rtol=1e-12))`).
     - `align`: the global rigid motion, `jaxinterp.Centroid()` (default: the area-weighted
       centroid moves linearly and the best-fit rotation turns by `t theta`) or
       `jaxinterp.Anchors(vertex, edge)`.

@@ -300,8 +300,9 @@ def curvature(
     if concrete:
         bad = np.flatnonzero(np.asarray(bad))
         if bad.size:
+            t_value = float(np.asarray(t))
             raise ValueError(
-                f"the blended edge lengths ({blend} blending, t={float(t)}) break the triangle "
+                f"the blended edge lengths ({blend} blending, t={t_value}) break the triangle "
                 f"inequality on {bad.size} face(s): {bad[:10].tolist()}"
                 f"{' ...' if bad.size > 10 else ''}"
             )

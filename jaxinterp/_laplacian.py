@@ -15,6 +15,9 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
+from ._host_solve import host_spd_solve
+from ._linear_solve import LinearSolver, SolveStats, default_solver, spd_solve
+
 
 def cotangents(P: Float[Array, "F 3 2"]) -> Float[Array, "F 3"]:
     """Cotangent of the angle at each corner of each triangle `P[f] = (p0, p1, p2)`.
@@ -99,3 +102,36 @@ def edge_laplacian(
     """
     weights = jax.ops.segment_sum(0.5 * cot.ravel(), face_edges.ravel(), edges.shape[0])
     return EdgeLaplacian(edges=edges, weights=weights, n_vertices=n_vertices)
+
+
+def solve_pinned(
+    L: EdgeLaplacian,
+    pinned: Int[Array, " P"],
+    rhs: Float[Array, "V ..."],
+    *,
+    x0: Float[Array, "V ..."] | None = None,
+    options: LinearSolver | None = None,
+) -> tuple[Float[Array, "V ..."], SolveStats]:
+    """Solves `L_II x_I = rhs_I` with `x = 0` at the `pinned` vertices (a Dirichlet problem).
+
+    The pinned rows and columns are replaced by the identity, so the system stays symmetric
+    positive definite on a connected mesh; `rhs` is `(V,)` or `(V, C)` (each column separately).
+    `options` is a `jaxinterp.CG` or `jaxinterp.Cholesky` (default: `default_solver()`).
+    Differentiable with respect to `L.weights` and `rhs`. Returns `(x, SolveStats)`.
+    """
+    options = default_solver() if options is None else options
+    column = rhs.ndim == 1
+    b = rhs[:, None] if column else rhs
+    free = jnp.ones((L.n_vertices, 1), dtype=b.dtype).at[pinned].set(0.0)
+
+    def matvec(v):
+        return free * L.mv(free * v) + (1 - free) * v
+
+    diag = jnp.broadcast_to(free * L.diagonal()[:, None] + (1 - free), b.shape)
+    start = None if x0 is None else free * (x0[:, None] if column else x0)
+    host = lambda r, chol: host_spd_solve(
+        L.edges, L.weights, pinned, r, n=L.n_vertices, options=chol
+    )
+    x, stats = spd_solve(matvec, free * b, diagonal=diag, x0=start, options=options, host=host)
+    x = free * x
+    return (x[:, 0] if column else x), stats

@@ -22,20 +22,21 @@ class CG(eqx.Module):
 
     - `rtol`: stop when `||b - A x||_2 <= rtol ||b||_2 + atol`.
     - `atol`: absolute tolerance (default 0).
-    - `max_steps`: the iteration cap; reaching it without meeting the tolerance is a failure.
+    - `max_steps`: the iteration cap (default: twice the number of unknowns); reaching it
+      without meeting the tolerance is a failure.
     - `throw`: raise (through `equinox.error_if`) when a solve fails; with `False` the failure is
       only reported in the returned statistics.
     """
 
     rtol: float = 1e-10
     atol: float = 0.0
-    max_steps: int = 5000
+    max_steps: int | None = eqx.field(static=True, default=None)
     throw: bool = eqx.field(static=True, default=True)
 
     def __check_init__(self):
         if not (self.rtol >= 0 and self.atol >= 0):
             raise ValueError("CG tolerances must be non-negative")
-        if self.max_steps < 1:
+        if self.max_steps is not None and self.max_steps < 1:
             raise ValueError(f"CG max_steps must be at least 1, got {self.max_steps}")
 
 
@@ -65,10 +66,11 @@ def _pcg(
     z0 = inv_diag * r0
     rz0 = _vdot(r0, z0)
     rr0 = _vdot(r0, r0)
+    max_steps = 2 * b.size if options.max_steps is None else options.max_steps
 
     def cond(state):
         _, _, _, _, rr, step = state
-        return (jnp.sqrt(rr) > tol) & (step < options.max_steps)
+        return (jnp.sqrt(rr) > tol) & (step < max_steps)
 
     def body(state):
         x, r, p, rz, _, step = state
@@ -164,9 +166,14 @@ class Cholesky(eqx.Module):
 LinearSolver = CG | Cholesky
 
 
-def default_solver() -> LinearSolver:
-    """`Cholesky()` on the CPU backend, `CG()` elsewhere (see the README's measurements)."""
-    return Cholesky() if jax.default_backend() == "cpu" else CG()
+def default_solver(rtol: float = 1e-10) -> LinearSolver:
+    """`Cholesky()` on the CPU backend, `CG(rtol)` elsewhere (see the README's measurements)."""
+    return Cholesky() if jax.default_backend() == "cpu" else CG(rtol=rtol)
+
+
+def tight_solver() -> LinearSolver:
+    """The default for solves nested in an outer iteration: `CG(rtol=1e-12)` off the CPU."""
+    return default_solver(rtol=1e-12)
 
 
 def spd_solve(
@@ -176,16 +183,17 @@ def spd_solve(
     diagonal: Float[Array, "..."] | None,
     x0: Float[Array, "..."] | None,
     options: LinearSolver,
-    host: Callable[[Array], Array],
+    host: Callable[[Array, "Cholesky"], Array],
 ) -> tuple[Float[Array, "..."], SolveStats]:
-    """Solves `A x = b` (SPD `A = matvec`) with CG or, for `Cholesky`, the host solve `host(b)`.
+    """Solves `A x = b` (SPD `A = matvec`) with CG or, for `Cholesky`, `host(b, options)`.
 
     Both are differentiable through `jax.lax.custom_linear_solve`. With `Cholesky` the relative
     residual is checked after the solve, so a failed factorization is reported like a CG failure.
     """
     if isinstance(options, CG):
         return cg_solve(matvec, b, diagonal=diagonal, x0=x0, options=options)
-    x = jax.lax.custom_linear_solve(matvec, b, lambda mv, rhs: host(rhs), symmetric=True)
+    chol = options
+    x = jax.lax.custom_linear_solve(matvec, b, lambda mv, rhs: host(rhs, chol), symmetric=True)
     r = b - matvec(x)
     b_norm = jnp.sqrt(_vdot(b, b))
     rel = jnp.sqrt(_vdot(r, r)) / jnp.where(b_norm > 0, b_norm, 1.0)

@@ -33,9 +33,8 @@ from ._align import normalize_area
 from ._blend import singular_values
 from ._connectivity import Connectivity
 from ._fixed_point import Anderson, FixedPointIteration, solve_fixed_point
-from ._host_solve import host_spd_solve
-from ._laplacian import EdgeLaplacian, cotangents, edge_laplacian
-from ._linear_solve import CG, LinearSolver, SolveStats, spd_solve
+from ._laplacian import EdgeLaplacian, cotangents, edge_laplacian, solve_pinned
+from ._linear_solve import LinearSolver, SolveStats, tight_solver
 from ._lscm import lscm
 from ._realization import AbstractRealization
 from ._soup import triangle_areas
@@ -102,17 +101,7 @@ def poisson_solve(
     L: EdgeLaplacian, b: Float[Array, "V 2"], pin: Array, x0: Array, options: LinearSolver
 ) -> tuple[Float[Array, "V 2"], SolveStats]:
     """Solves `L x = b` with vertex `pin` held at 0 (the translation gauge): `(x, stats)`."""
-    free = jnp.ones((L.n_vertices, 1)).at[pin].set(0.0)
-
-    def matvec(v):
-        return free * L.mv(free * v) + (1 - free) * v
-
-    diag = free * L.diagonal()[:, None] + (1 - free)
-    host = lambda r: host_spd_solve(
-        L.edges, L.weights, jnp.reshape(pin, (1,)), r, n=L.n_vertices, options=options
-    )
-    start = free * (x0 - x0[pin])
-    return spd_solve(matvec, free * b, diagonal=diag, x0=start, options=options, host=host)
+    return solve_pinned(L, jnp.reshape(pin, (1,)), b, x0=x0 - x0[pin], options=options)
 
 
 def _fix_gauge(X: Array, ref: Array, w: Array) -> Array:
@@ -147,7 +136,9 @@ class LocalGlobal(AbstractRealization):
     - `accelerate`: Anderson acceleration (safeguarded, so the energy still never rises) when
       True, plain Local/Global iteration when False; see `benchmarks/` for the comparison.
     - `memory`: Anderson's history length.
-    - `cg`: options of the inner CG solves; its `rtol` should stay well below `rtol`.
+    - `solver`: the linear solver of the LSCM start and the global steps (`jaxinterp.Cholesky`,
+      the CPU default, factors `Delta_cor` once per frame; with `jaxinterp.CG` keep its `rtol`
+      well below `rtol`: the default off the CPU is `CG(rtol=1e-12)`).
     - `adjoint_rtol`, `adjoint_max_steps`: the GMRES of the implicit adjoint.
     - `adjoint`: replaces the implicit adjoint, e.g. `optimistix.RecursiveCheckpointAdjoint()` to
       differentiate the unrolled iterations (for checking; much more expensive).
@@ -162,7 +153,7 @@ class LocalGlobal(AbstractRealization):
     max_steps: int = eqx.field(static=True, default=1000)
     accelerate: bool = eqx.field(static=True, default=True)
     memory: int = eqx.field(static=True, default=5)
-    cg: CG = CG(rtol=1e-12)
+    solver: LinearSolver = eqx.field(default_factory=tight_solver)
     adjoint_rtol: float = 1e-10
     adjoint_max_steps: int = eqx.field(static=True, default=500)
     adjoint: optx.AbstractAdjoint | None = None
@@ -172,7 +163,8 @@ class LocalGlobal(AbstractRealization):
         if self.mode not in ("arap", "aeap"):
             raise ValueError(f"mode must be 'arap' or 'aeap', got {self.mode!r}")
 
-    def solver(self) -> optx.AbstractFixedPointSolver:
+    def fixed_point_solver(self) -> optx.AbstractFixedPointSolver:
+        """The outer iteration: `Anderson` (accelerated) or plain `FixedPointIteration`."""
         if not self.accelerate:
             return FixedPointIteration(rtol=self.rtol)
         objective = lambda X, args: local_global_energy(X, args.P, args.conn.F, self.mode)
@@ -183,7 +175,7 @@ class LocalGlobal(AbstractRealization):
         conn = args.conn
         T = local_step(soup_jacobians(X, args.P, conn.F), self.mode)
         b = poisson_rhs(T, args.P, args.cot, conn.F, conn.n_vertices)
-        Y, _ = poisson_solve(args.L, b, conn.pins[0], X, self.cg)
+        Y, _ = poisson_solve(args.L, b, conn.pins[0], X, self.solver)
         return _fix_gauge(Y, args.ref, args.w)
 
     def initial(self, interp, t) -> tuple[Array, _Args, dict[str, Array]]:
@@ -192,7 +184,9 @@ class LocalGlobal(AbstractRealization):
         P = interp.soup(t)
         cot = cotangents(P)
         L = edge_laplacian(cot, conn.face_edges, conn.edges, conn.n_vertices)
-        X0, stats = lscm(L, conn, conn.pins, interp.V0[conn.pins], x0=interp.V0, options=self.cg)
+        X0, stats = lscm(
+            L, conn, conn.pins, interp.V0[conn.pins], x0=interp.V0, options=self.solver
+        )
         X0 = normalize_area(X0, conn.F, jnp.sum(triangle_areas(P)))
         w = (
             jnp.zeros(conn.n_vertices, dtype=P.dtype)
@@ -211,7 +205,12 @@ class LocalGlobal(AbstractRealization):
             )
         )
         X, steps, converged = solve_fixed_point(
-            self.step, X0, args, solver=self.solver(), max_steps=self.max_steps, adjoint=adjoint
+            self.step,
+            X0,
+            args,
+            solver=self.fixed_point_solver(),
+            max_steps=self.max_steps,
+            adjoint=adjoint,
         )
         if self.throw:
             X = eqx.error_if(

@@ -17,6 +17,7 @@ similarities) in its kernel. Pinning two vertices removes the similarities; the 
 symmetric positive definite and is done by conjugate gradients (`jaxinterp.CG`).
 """
 
+import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
@@ -24,7 +25,7 @@ from ._align import normalize_area
 from ._connectivity import Connectivity
 from ._host_solve import host_spd_solve
 from ._laplacian import EdgeLaplacian, cotangents, edge_laplacian
-from ._linear_solve import CG, LinearSolver, SolveStats, spd_solve
+from ._linear_solve import CG, LinearSolver, SolveStats, default_solver, spd_solve
 from ._realization import AbstractRealization
 from ._soup import triangle_areas
 
@@ -87,13 +88,13 @@ def lscm(
     rhs = -free * _hessian_mv(fixed, L, conn)
     diag = free * L.diagonal()[:, None] + (1 - free)
     start = None if x0 is None else free * x0
-    host = lambda r: host_spd_solve(
+    host = lambda r, chol: host_spd_solve(
         L.edges,
         L.weights,
         pins,
         r,
         n=conn.n_vertices,
-        options=options,
+        options=chol,
         lscm=True,
         boundary=conn.boundary,
         boundary_next=conn.boundary_next,
@@ -111,16 +112,17 @@ class LSCM(AbstractRealization):
     rule. At t = 0 and t = 1 the soup is compatible and conformal to the source or target, so the
     frame is the source or the target exactly (up to the CG tolerance).
 
-    **Arguments:** `cg`, the options of the conjugate-gradient solve (`jaxinterp.CG`).
+    **Arguments:** `solver`, the linear solver: `jaxinterp.Cholesky()` (the default on the CPU)
+    or `jaxinterp.CG(...)` (the default elsewhere).
     """
 
-    cg: CG = CG()
+    solver: LinearSolver = eqx.field(default_factory=default_solver)
 
     def __call__(self, interp, t):
         P = interp.soup(t)
         conn = interp.conn
         L = corner_laplacian(P, conn)
-        X, stats = lscm(L, conn, conn.pins, interp.V0[conn.pins], x0=interp.V0, options=self.cg)
+        X, stats = lscm(L, conn, conn.pins, interp.V0[conn.pins], x0=interp.V0, options=self.solver)
         X = normalize_area(X, conn.F, jnp.sum(triangle_areas(P)))
         return X, {
             "cg_steps": stats.steps,

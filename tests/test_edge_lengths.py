@@ -130,8 +130,8 @@ def test_lobachevsky_and_cetm_derivatives(rng):
         g = cetm_gradient(u, ell, conn)
         g_ad = jax.grad(cetm_energy)(u, ell, conn)
         jac = jax.jacfwd(cetm_gradient)(u, ell, conn)
-        mv, _ = _hessian(u, ell, conn)
-        return g, g_ad, jac, jax.vmap(mv)(jnp.eye(len(V)))
+        H = _hessian(u, ell, conn)
+        return g, g_ad, jac, jax.vmap(H.mv)(jnp.eye(len(V)))
 
     g, g_ad, jac, H = derivatives(u, ell)
     np.testing.assert_allclose(free * g_ad, g, atol=1e-13)
@@ -184,9 +184,9 @@ def test_exact_at_ends_generated(name, realize, blend):
 
 def test_bff_refuses_holes():
     V0, V1, F = _generated("holed")
-    interp = Interpolator(V0, V1, F, blend="log", realize="bff")
+    # Refused when the interpolator is built, before anything is compiled.
     with pytest.raises(ValueError, match="one boundary loop"):
-        interp(0.5)
+        Interpolator(V0, V1, F, blend="log", realize="bff")
 
 
 @pytest.fixture(scope="module")

@@ -48,7 +48,7 @@ TIMES = (0.0, 0.5, 1.0)
 SMALL_REALIZATIONS = {
     "arap": ji.LocalGlobal(mode="arap", rtol=1e-12, max_steps=2000),
     "aeap": ji.LocalGlobal(mode="aeap", rtol=1e-12, max_steps=2000, throw=False),
-    "baxter": ji.Baxter(cg=ji.CG(rtol=1e-13)),
+    "baxter": ji.Baxter(solver=ji.CG(rtol=1e-13)),
 }
 
 

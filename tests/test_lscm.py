@@ -237,14 +237,14 @@ def disk_pair():
 
 def test_cg_non_convergence_raises(disk_pair):
     V0, V1, F = disk_pair
-    interp = Interpolator(V0, V1, F, realize=LSCM(cg=CG(max_steps=1)))
+    interp = Interpolator(V0, V1, F, realize=LSCM(solver=CG(max_steps=1)))
     with pytest.raises(eqx.EquinoxRuntimeError, match="did not converge"):
         interp(0.5)
 
 
 def test_cg_non_convergence_reported_in_stats(disk_pair):
     V0, V1, F = disk_pair
-    interp = Interpolator(V0, V1, F, realize=LSCM(cg=CG(max_steps=1, throw=False)))
+    interp = Interpolator(V0, V1, F, realize=LSCM(solver=CG(max_steps=1, throw=False)))
     # A batch (one compiled call) reports per frame.
     batch = interp.solve(jnp.array([0.25, 0.75]))
     assert batch.stats["converged"].shape == (2,)
@@ -254,12 +254,22 @@ def test_cg_non_convergence_reported_in_stats(disk_pair):
     assert np.all(np.isfinite(np.asarray(batch.vertices)))
 
 
-def test_cg_converged_by_default(disk_pair):
+def test_cg_converges_with_its_defaults(disk_pair):
     V0, V1, F = disk_pair
-    frame = Interpolator(V0, V1, F).solve(0.5)
+    frame = Interpolator(V0, V1, F, realize=LSCM(solver=CG())).solve(0.5)
     assert bool(frame.stats["converged"])
     assert float(frame.stats["cg_residual"]) <= 1e-10 * 10
-    assert 0 < int(frame.stats["cg_steps"]) < CG().max_steps
+    assert 0 < int(frame.stats["cg_steps"]) < 2 * 2 * V0.shape[0]  # the default cap
+
+
+def test_default_solver_is_cholesky_on_cpu(disk_pair):
+    from jaxinterp import _linear_solve
+
+    V0, V1, F = disk_pair
+    interp = Interpolator(V0, V1, F)
+    assert isinstance(interp.realization.solver, _linear_solve.Cholesky)
+    frame = interp.solve(0.5)
+    assert bool(frame.stats["converged"]) and float(frame.stats["cg_residual"]) < 1e-12
 
 
 # ------------------------------------------------------------------------------------------------
@@ -272,8 +282,8 @@ def test_host_cholesky_matches_cg(disk_pair):
     if not hasattr(_linear_solve, "Cholesky"):
         pytest.skip("jaxinterp has no host direct solver (Cholesky) yet")
     V0, V1, F = disk_pair
-    ref = Interpolator(V0, V1, F).solve(0.5)  # CG, default options (compiled above)
-    chol = Interpolator(V0, V1, F, realize=LSCM(cg=_linear_solve.Cholesky()))
+    ref = Interpolator(V0, V1, F, realize=LSCM(solver=CG())).solve(0.5)  # CG, compiled above
+    chol = Interpolator(V0, V1, F, realize=LSCM(solver=_linear_solve.Cholesky()))
     size = meshes.bbox_diagonal(V1)
     for t, expected in ((0.0, V0), (0.5, np.asarray(ref.vertices)), (1.0, V1)):
         frame = chol.solve(t)
