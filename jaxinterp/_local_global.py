@@ -130,7 +130,10 @@ class LocalGlobal(AbstractRealization):
 
     - `mode`: `"arap"` (Eq. 18-19) or `"aeap"` (Eq. 20-21).
     - `rtol`: stop when an iteration moves no vertex by more than `rtol` times the frame's size
-      (its largest coordinate about its centroid).
+      (its largest coordinate about its centroid). Local/Global converges slowly along soft
+      modes, so the frame's error can be far larger than the last step: the default 1e-9 keeps
+      finite differences of frames consistent with the implicit gradient on real meshes (at 1e-7
+      they were not).
     - `max_steps`: the iteration cap. Not converging within it is reported in the frame's
       statistics (`"converged"`), and raised at run time when `throw`.
     - `accelerate`: Anderson acceleration (safeguarded, so the energy still never rises) when
@@ -139,7 +142,9 @@ class LocalGlobal(AbstractRealization):
     - `solver`: the linear solver of the LSCM start and the global steps (`jaxinterp.Cholesky`,
       the CPU default, factors `Delta_cor` once per frame; with `jaxinterp.CG` keep its `rtol`
       well below `rtol`: the default off the CPU is `CG(rtol=1e-12)`).
-    - `adjoint_rtol`, `adjoint_max_steps`: the GMRES of the implicit adjoint.
+    - `adjoint_rtol`, `adjoint_max_steps`: the GMRES (restarted every 100 steps) of the implicit
+      adjoint. Its system `I - dG/dx` is as ill-conditioned as the iteration is slow (on strong
+      deformations, hundreds of steps), which makes a gradient cost tens of forward passes.
     - `adjoint`: replaces the implicit adjoint, e.g. `optimistix.RecursiveCheckpointAdjoint()` to
       differentiate the unrolled iterations (for checking; much more expensive).
     - `throw`: raise (through `equinox.error_if`) when the iteration does not converge.
@@ -149,13 +154,13 @@ class LocalGlobal(AbstractRealization):
     """
 
     mode: Literal["arap", "aeap"] = eqx.field(static=True, default="arap")
-    rtol: float = 1e-7
+    rtol: float = 1e-9
     max_steps: int = eqx.field(static=True, default=1000)
     accelerate: bool = eqx.field(static=True, default=True)
     memory: int = eqx.field(static=True, default=5)
     solver: LinearSolver = eqx.field(default_factory=tight_solver)
-    adjoint_rtol: float = 1e-10
-    adjoint_max_steps: int = eqx.field(static=True, default=500)
+    adjoint_rtol: float = 1e-9
+    adjoint_max_steps: int = eqx.field(static=True, default=5000)
     adjoint: optx.AbstractAdjoint | None = None
     throw: bool = eqx.field(static=True, default=True)
 
@@ -201,7 +206,11 @@ class LocalGlobal(AbstractRealization):
         X0, args, stats = self.initial(interp, t)
         adjoint = self.adjoint or optx.ImplicitAdjoint(
             linear_solver=lx.GMRES(
-                rtol=self.adjoint_rtol, atol=0.0, max_steps=self.adjoint_max_steps, restart=50
+                rtol=self.adjoint_rtol,
+                atol=0.0,
+                max_steps=self.adjoint_max_steps,
+                restart=100,
+                stagnation_iters=self.adjoint_max_steps,
             )
         )
         X, steps, converged = solve_fixed_point(

@@ -292,7 +292,8 @@ def mesh_from_outline(
     pslg: dict[str, np.ndarray] = {"vertices": np.concatenate(rings), "segments": segments}
     if inner:
         pslg["holes"] = np.stack([_interior_point(h) for h in inner])
-    opts = "pQ" + (f"q{min_angle:.10g}" if quality else "") + f"a{max_area:.17g}"
+    # Triangle's switches take plain decimals: "a4.9e-05" would read as a4.9 followed by switches.
+    opts = "pQ" + (f"q{min_angle:.10f}" if quality else "") + f"a{max_area:.20f}"
     out = triangle.triangulate(pslg, opts)
     X = np.asarray(out["vertices"], dtype=np.float64)
     T = np.asarray(out["triangles"], dtype=np.int64)

@@ -300,7 +300,9 @@ def test_gradients(mode):
     except Exception as err:  # noqa: BLE001 -- reported as the test's failure below
         g_t = g_0 = g_1 = None
         stats = {}
-        problems.append(f"implicit-adjoint grad raised {type(err).__name__}: {str(err)[:300]}")
+        lines = [m.strip() for m in str(err).splitlines() if "Error:" in m]
+        reason = (lines[-1] if lines else str(err))[:200]
+        problems.append(f"implicit-adjoint grad raised {type(err).__name__} ({reason})")
     else:
         print(f"{mode} implicit: forward stats {stats}")
         if not all(np.all(np.isfinite(g)) for g in (g_t, g_0, g_1)):

@@ -167,3 +167,10 @@ def test_bad_options_refused():
         mesh_from_outline(SQUARE, max_area=1e-12)
     with pytest.raises(ValueError, match="min_angle"):
         mesh_from_outline(SQUARE, min_angle=40.0)
+
+
+def test_demo_mesh_small_area_bound_is_honoured():
+    # A bound below 1e-4 once reached Triangle in exponent notation ("a4.9e-05"), which it reads
+    # as "a4.9" followed by other switches: far too few faces.
+    mesh = demo_mesh("blob", n_faces=60000)
+    assert abs(mesh.n_faces / 60000 - 1) < 0.1
