@@ -241,12 +241,28 @@ def blend_edge_lengths(
     return (1 - t) * l0 + t * l1
 
 
+def triangle_edges(P: Float[ArrayLike, "F 3 2"]) -> Float[Array, "F 2 2"]:
+    """The edge matrix `[p1 - p0, p2 - p0]` (as columns) of triangles `P`, shape `(F, 2, 2)`."""
+    P = jnp.asarray(P)
+    return jnp.stack([P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]], axis=-1)
+
+
 def face_edges(V: Float[ArrayLike, "V 2"], F: Int[ArrayLike, "F 3"]) -> Float[Array, "F 2 2"]:
     """The edge matrix `[v1 - v0, v2 - v0]` (as columns) of every face, shape `(F, 2, 2)`."""
-    V = jnp.asarray(V)
-    F = jnp.asarray(F)
-    P = V[F]
-    return jnp.stack([P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]], axis=-1)
+    return triangle_edges(jnp.asarray(V)[jnp.asarray(F)])
+
+
+def affine_jacobians(E0: Float[Array, "F 2 2"], E1: Float[Array, "F 2 2"]) -> Float[Array, "F 2 2"]:
+    """`E1 E0^{-1}` per face: the linear part of the map taking edge matrices `E0` to `E1`."""
+    det = E0[:, 0, 0] * E0[:, 1, 1] - E0[:, 0, 1] * E0[:, 1, 0]
+    adj = jnp.stack(
+        [
+            jnp.stack([E0[:, 1, 1], -E0[:, 0, 1]], axis=-1),
+            jnp.stack([-E0[:, 1, 0], E0[:, 0, 0]], axis=-1),
+        ],
+        axis=-2,
+    )
+    return E1 @ (adj / det[:, None, None])
 
 
 def face_jacobians(
@@ -265,20 +281,7 @@ def face_jacobians(
 
     **Returns:** the Jacobians, shape `(F, 2, 2)`.
     """
-    E0 = face_edges(V0, F)
-    E1 = face_edges(V1, F)
-    det = E0[:, 0, 0] * E0[:, 1, 1] - E0[:, 0, 1] * E0[:, 1, 0]
-    inv = (
-        jnp.stack(
-            [
-                jnp.stack([E0[:, 1, 1], -E0[:, 0, 1]], axis=-1),
-                jnp.stack([-E0[:, 1, 0], E0[:, 0, 0]], axis=-1),
-            ],
-            axis=-2,
-        )
-        / det[:, None, None]
-    )
-    return E1 @ inv
+    return affine_jacobians(face_edges(V0, F), face_edges(V1, F))
 
 
 def singular_values(J: Float[ArrayLike, "*F 2 2"]) -> tuple[Float[Array, "*F"], Float[Array, "*F"]]:

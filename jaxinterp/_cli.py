@@ -475,65 +475,19 @@ def _report(args: argparse.Namespace) -> int:
 # demo
 
 
-def _demo_table(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    import jaxinterp as ji
-
-    t = 0.5
-    mesh = ji.demo_mesh("figure", n_faces=args.faces)
-    V0, F = mesh.vertices, mesh.faces
-    V1 = ji.deform.tutte(V0, F)
-    print(f"demo: built-in figure outline, {mesh.n_faces} faces; target: Tutte embedding")
-    print(
-        f"{'blend':8} {'realize':8} {'mean|K_err|':>12} {'max|K_err|':>12} "
-        f"{'mean|D_err|':>12} {'max|D_err|':>12}"
-    )
-    for realize in ("lscm", "arap"):
-        for blend in ("linear", "sqrt", "log"):
-            Vt = ji.Interpolator(V0, V1, F, blend=blend, realize=realize)(t)
-            K, D = (np.abs(np.asarray(e)) for e in ji.distortion_error(V0, V1, Vt, F))
-            print(
-                f"{blend:8} {realize:8} {K.mean():12.5f} {K.max():12.5f} "
-                f"{D.mean():12.5f} {D.max():12.5f}"
-            )
-    return 0
-
-
 def _demo(args: argparse.Namespace) -> int:
-    import importlib
-    import inspect
-
     _jax()
+    from ._demo import run_demo
+
+    kwargs = {"n_faces": args.faces, "n_frames": args.frames, "deformation": args.deformation}
     try:
-        demo_module = importlib.import_module("jaxinterp._demo")
-    except ModuleNotFoundError as err:
-        if err.name != "jaxinterp._demo":
-            raise
-        demo_module = None
-    run_demo = getattr(demo_module, "run_demo", None)
-    if run_demo is None:
-        return _demo_table(args)
-    wanted = {
-        "n_faces": args.faces,
-        "n_frames": args.frames,
-        "progress": _demo_progress,
-    }
-    try:
-        params = inspect.signature(run_demo).parameters
-        takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
-        kwargs = {k: v for k, v in wanted.items() if takes_any or k in params}
-    except (TypeError, ValueError):
-        kwargs = {"n_faces": args.faces, "n_frames": args.frames}
-    kwargs = {k: v for k, v in kwargs.items() if v is not None}
-    try:
-        result = run_demo(pathlib.Path(args.out), **kwargs)
+        run_demo(
+            pathlib.Path(args.out),
+            progress=_demo_progress,
+            **{k: v for k, v in kwargs.items() if v is not None},
+        )
     except (ValueError, OSError) as err:
         raise InputError(_one_line(err)) from None
-    if "progress" not in kwargs and isinstance(result, dict) and "table" in result:
-        print(result["table"])
-    if isinstance(result, int) and not isinstance(result, bool):
-        return result
     return 0
 
 
@@ -773,6 +727,15 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="N",
         help="frames per method of the demo's animations (default: the demo's, 9)",
+    )
+    d.add_argument(
+        "--deformation",
+        choices=("tutte", "arap", "cauchy"),
+        default="tutte",
+        help=(
+            "the built-in target: tutte (high distortion, the default), arap (handles: low "
+            "distortion) or cauchy (conformal)"
+        ),
     )
     d.set_defaults(func=_demo)
     return parser

@@ -1,11 +1,13 @@
 r"""The demo: every blending and realization on a built-in figure and a built-in deformation.
 
 `run_demo` meshes the built-in gingerbread figure (`jaxinterp.demo_mesh("figure", n_faces)`),
-deforms it (by default an ARAP handle deformation that raises its right arm and swings its left
-leg outwards), interpolates source and target with every requested blending (Alg. 1/2) and
-realization (Sec. 6.1), one batched `Interpolator` call per method, and writes the frames (OBJ),
-one animated GIF per method coloured by the area error `D_err` (Eq. 6) and a summary of the
-distortion errors at `t = 0.5` (`summary.json`), whose table it also returns.
+deforms it (by default its Tutte embedding onto a circle of the same area, the paper's
+high-distortion case, where log blending's smaller area error shows best; or an ARAP handle
+deformation that raises its right arm and swings its left leg outwards), interpolates source and
+target with every requested blending (Alg. 1/2) and realization (Sec. 6.1), one batched
+`Interpolator` call per method, and writes the frames (OBJ), one animated GIF per method coloured
+by the area error `D_err` (Eq. 6) and a summary of the distortion errors at `t = 0.5`
+(`summary.json`), whose table it also returns.
 """
 
 from __future__ import annotations
@@ -138,7 +140,7 @@ def run_demo(
     n_frames: int = 9,
     blends: Sequence[str] = ("linear", "sqrt", "log"),
     realizations: Sequence[str] = ("lscm", "arap"),
-    deformation: str = "arap",
+    deformation: str = "tutte",
     progress: Callable[[str], Any] | None = None,
 ) -> dict[str, Any]:
     r"""Interpolates the built-in figure with every blending and realization, and reports.
@@ -164,7 +166,7 @@ def run_demo(
     - `n_faces`: the figure mesh's approximate face count; `n_frames`: frames per method, `>= 2`.
     - `blends`: among `"linear"`, `"sqrt"`, `"log"`; `realizations`: among the names
       `jaxinterp.Interpolator` accepts (`"lscm"`, `"arap"`, ...).
-    - `deformation`: the target, `"arap"` (default), `"tutte"` or `"cauchy"`
+    - `deformation`: the target, `"tutte"` (default), `"arap"` or `"cauchy"`
       (`demo_deformation`).
     - `progress`: called with a line of text at each stage and with the final table (e.g.
       `print`); `None` for silence.

@@ -4,6 +4,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int
 
 from ._blend import face_jacobians, singular_values
+from ._soup import triangle_areas
 
 
 def distortion(
@@ -68,8 +69,4 @@ def distortion_error(
 
 def flipped_faces(V: Float[ArrayLike, "V 2"], F: Int[ArrayLike, "F 3"]) -> Array:
     """Mask `(F,)` of the faces whose signed area in `V` is not positive (flipped or collapsed)."""
-    V = jnp.asarray(V)
-    P = V[jnp.asarray(F)]
-    e1 = P[:, 1] - P[:, 0]
-    e2 = P[:, 2] - P[:, 0]
-    return e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] <= 0
+    return triangle_areas(jnp.asarray(V)[jnp.asarray(F)]) <= 0

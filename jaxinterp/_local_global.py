@@ -30,7 +30,7 @@ import optimistix as optx
 from jaxtyping import Array, Float
 
 from ._align import normalize_area
-from ._blend import singular_values
+from ._blend import affine_jacobians, singular_values, triangle_edges
 from ._connectivity import Connectivity
 from ._fixed_point import Anderson, FixedPointIteration, solve_fixed_point
 from ._laplacian import EdgeLaplacian, cotangents, edge_laplacian, solve_pinned
@@ -40,26 +40,9 @@ from ._realization import AbstractRealization
 from ._soup import triangle_areas
 
 
-def _edge_matrix(P: Float[Array, "F 3 2"]) -> Float[Array, "F 2 2"]:
-    return jnp.stack([P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]], axis=-1)
-
-
 def soup_jacobians(X: Float[Array, "V 2"], P: Float[Array, "F 3 2"], F) -> Float[Array, "F 2 2"]:
     """Jacobians of the per-face maps from the soup triangles `P` to the embedding `X`."""
-    Ep = _edge_matrix(P)
-    Ex = _edge_matrix(X[F])
-    det = Ep[:, 0, 0] * Ep[:, 1, 1] - Ep[:, 0, 1] * Ep[:, 1, 0]
-    inv = (
-        jnp.stack(
-            [
-                jnp.stack([Ep[:, 1, 1], -Ep[:, 0, 1]], axis=-1),
-                jnp.stack([-Ep[:, 1, 0], Ep[:, 0, 0]], axis=-1),
-            ],
-            axis=-2,
-        )
-        / det[:, None, None]
-    )
-    return Ex @ inv
+    return affine_jacobians(triangle_edges(P), triangle_edges(X[F]))
 
 
 def local_step(J: Float[Array, "F 2 2"], mode: str) -> Float[Array, "F 2 2"]:

@@ -237,14 +237,14 @@ def test_demo_runs_the_full_demo(tmp_path, monkeypatch, capsys):
 
     calls = []
 
-    def fake_run_demo(out_dir, *, n_faces=1000, n_frames=9, progress=None):
-        calls.append((out_dir, n_faces, n_frames))
+    def fake_run_demo(out_dir, *, n_faces=1000, n_frames=9, deformation="tutte", progress=None):
+        calls.append((out_dir, n_faces, n_frames, deformation))
         progress("the table")
         return {"table": "the table"}
 
     monkeypatch.setattr(jaxinterp._demo, "run_demo", fake_run_demo)
     assert main(["demo", "--out", str(tmp_path / "d"), "--faces", "50", "--frames", "3"]) == 0
-    assert calls == [(tmp_path / "d", 50, 3)]
+    assert calls == [(tmp_path / "d", 50, 3, "tutte")]
     assert "the table" in capsys.readouterr().out
-    assert main(["demo", "--out", str(tmp_path / "e")]) == 0
-    assert calls[-1] == (tmp_path / "e", 1000, 9)  # the demo's own default frame count
+    assert main(["demo", "--out", str(tmp_path / "e"), "--deformation", "arap"]) == 0
+    assert calls[-1] == (tmp_path / "e", 1000, 9, "arap")  # the demo's own default frame count

@@ -60,7 +60,7 @@ def test_summary_matches_the_written_frames(demo):
     out, result, lines = demo
     summary = json.loads((out / "summary.json").read_text())
     assert summary["t"] == 0.5 and summary["n_frames"] == 3
-    assert summary["deformation"] == "arap"
+    assert summary["deformation"] == "tutte"
     assert set(summary["methods"]) == {"linear_lscm", "log_lscm"}
     V0 = ji.load_mesh(out / "source.obj").vertices
     target = ji.load_mesh(out / "target.obj")
