@@ -7,9 +7,11 @@ Per mesh (generated `ji.demo_mesh("figure", n_faces=N)` with target `ji.deform.t
 coarse real pairs horse, giraffe, elephant with their deformed pose), at t = 0.5, float64:
 
 - ours, whole frame (`Interpolator(..., blend="log", realize=...).solve(0.5)`: blend, soup, the
-  LSCM start by CG, the iterations and the alignment), for
-  - `anderson`: the default `LocalGlobal()` (safeguarded Anderson, rtol 1e-7) to convergence,
-  - `plain`: `LocalGlobal(accelerate=False)` to convergence (the same stopping rule),
+  LSCM start, the iterations and the alignment, with the library's default linear solver, which
+  is printed: a host Cholesky factorization on the CPU, CG elsewhere), for
+  - `anderson`: `LocalGlobal(max_steps=5000, throw=False)` (safeguarded Anderson, the default
+    rtol) to convergence (the `converged` column says whether it got there),
+  - `plain`: the same with `accelerate=False` (the same stopping rule),
   - `fixed-10`, `fixed-50`: `LocalGlobal(max_steps=N, throw=False, accelerate=False, rtol=0)`,
     exactly N plain iterations;
 - ours, iterations only: N jitted `LocalGlobal.step`s (`lax.fori_loop`) from the LSCM start,
@@ -64,6 +66,7 @@ from _timing import (  # noqa: E402
 
 T = 0.5
 FIXED = (10, 50)
+MAX_STEPS = 5000  # "to convergence": the default rtol, a cap high enough for plain iteration
 DATA = pathlib.Path(__file__).resolve().parents[2] / "shared" / "data"
 REAL = ("horse", "giraffe", "elephant")
 
@@ -189,13 +192,17 @@ def bench_mesh(label, V0, V1, F, *, repeats: int, batch: int, do_grad: bool) -> 
 
     # ours, whole frames
     configs = {
-        "anderson": ji.LocalGlobal(),
-        "plain": ji.LocalGlobal(accelerate=False),
+        "anderson": ji.LocalGlobal(max_steps=MAX_STEPS, throw=False),
+        "plain": ji.LocalGlobal(max_steps=MAX_STEPS, throw=False, accelerate=False),
         **{
             f"fixed-{n}": ji.LocalGlobal(max_steps=n, throw=False, accelerate=False, rtol=0.0)
             for n in FIXED
         },
     }
+    print(
+        f"{label}: linear solver {type(configs['anderson'].solver).__name__}, rtol "
+        f"{configs['anderson'].rtol}"
+    )
     frames = {}
     for name, lg in configs.items():
         interp = ji.Interpolator(V0, V1, F, blend="log", realize=lg)

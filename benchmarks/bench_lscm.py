@@ -165,11 +165,15 @@ class ScipyLSCM:
             -2,
         )
 
-    def system(self, t):
-        """The pinned LSCM matrix and right-hand side, and the soup's area."""
-        V0, F, n = self.V0, self.F, self.n
-        P = V0[F] - V0[F][:, :1]
-        P = np.einsum("fij,fcj->fci", self.blend(t), P)
+    def soup(self, t):
+        """The soup triangles at `t`: each source triangle mapped by its blended Jacobian."""
+        P = self.V0[self.F] - self.V0[self.F][:, :1]
+        return np.einsum("fij,fcj->fci", self.blend(t), P)
+
+    def system(self, t, P=None):
+        """The pinned LSCM matrix and right-hand side, and the soup's area (`P`: the soup)."""
+        F, n = self.F, self.n
+        P = self.soup(t) if P is None else P
         u, v = np.roll(P, -1, axis=1) - P, np.roll(P, 1, axis=1) - P
         cross = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
         w = 0.5 * np.sum(u * v, axis=-1) / cross  # (F, 3): weight of the edge opposite corner c
@@ -185,17 +189,24 @@ class ScipyLSCM:
         rhs = -H[self.free][:, self.fixed] @ self.u_fixed
         return A.tocsc(), rhs, 0.5 * np.sum(cross[:, 0])
 
-    def finish(self, x, area, t):
+    def unpack(self, x, area):
+        """The solution `x` of the free unknowns as `(V, 2)`, scaled to the soup's `area`."""
         n = self.n
         u = np.empty(2 * n)
         u[self.free], u[self.fixed] = x, self.u_fixed
         X = np.stack([u[:n], u[n:]], axis=1)
         c = area_centroid(X, self.F)
-        X = c + np.sqrt(area / np.sum(signed_areas(X, self.F))) * (X - c)
+        return c + np.sqrt(area / np.sum(signed_areas(X, self.F))) * (X - c)
+
+    def align(self, X, t):
+        """The global rigid motion of the `Centroid` rule (DESIGN.md, Alg. 4 line 12)."""
         c = area_centroid(X, self.F)
         a = t * self.theta - self.angle(X)
         R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
         return (X - c) @ R.T + (1 - t) * self.c0 + t * self.c1
+
+    def finish(self, x, area, t):
+        return self.align(self.unpack(x, area), t)
 
     def frame(self, t):
         A, rhs, area = self.system(t)

@@ -1,12 +1,19 @@
 """The `jaxinterp` command line.
 
-    jaxinterp interpolate SOURCE TARGET --frames 16 --blend log --realize arap --out DIR
+    jaxinterp interpolate SOURCE TARGET --frames 16 --blend log --realize arap --out DIR [--resume]
     jaxinterp report SOURCE TARGET FRAME... [--json PATH]
     jaxinterp demo [--out DIR] [--faces N] [--frames N]
 
 Exit status: 0 on success, 2 for a usage error (argparse), 1 for an input error (a missing or
 malformed file, mismatched connectivity, a flipped target face, an output that would overwrite an
 input or a non-empty output folder), reported as one line on stderr.
+
+Every file is written atomically (a temporary file in the same folder, flushed, then renamed over
+the final name), so a run that is killed leaves complete files and temporary ones, never a
+truncated frame. Frames are written batch by batch as they are computed; `--resume` finishes an
+interrupted run: it removes the temporary files, keeps the frames that are complete and computes
+the others, and writes report.json (with the errors of every frame, recomputed from the files)
+and the figures as an uninterrupted run would.
 """
 
 from __future__ import annotations
@@ -76,13 +83,40 @@ def _check_outputs(outputs: Sequence[pathlib.Path], inputs: Sequence[pathlib.Pat
 
 
 def _atomic_write_text(path: pathlib.Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+    """Write `text` to a temporary file next to `path` (flushed to disk), then rename it over
+    `path`: an interrupted run leaves the old file or the new one, never a truncated one."""
+    from ._io import _write_atomically
+
+    _write_atomically(path, text)
+
+
+def _fsync(path: pathlib.Path) -> None:
+    """Flush a file that another library wrote to the disk (before renaming it into place)."""
+    fd = os.open(path, os.O_RDONLY)
     try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
+        os.fsync(fd)
     finally:
-        if tmp.exists():
-            tmp.unlink()
+        os.close(fd)
+
+
+# The temporary names of the atomic writers: `.NAME.HEX.tmp` (`save_mesh`, `_atomic_write_text`)
+# and `.STEM.HEX.tmp.SUFFIX` (figures, `_plot.save_animation`).
+_TEMP_RE = re.compile(r"^\.(?P<base>.+)\.[0-9a-f]{8,}\.tmp(?P<suffix>\.[A-Za-z0-9]+)?$")
+
+
+def _remove_temp_files(out: pathlib.Path, names: Sequence[str]) -> list[str]:
+    """Delete the temporary files that an interrupted run writing `names` into `out` left."""
+    wanted = set(names)
+    removed = []
+    for p in out.iterdir():
+        m = _TEMP_RE.match(p.name)
+        if m is None or not p.is_file():
+            continue
+        base, suffix = m.group("base"), m.group("suffix") or ""
+        if base in wanted or base + suffix in wanted:
+            p.unlink()
+            removed.append(p.name)
+    return removed
 
 
 def _number(x: Any) -> Any:
@@ -157,7 +191,10 @@ def _prepare_out_dir(out: pathlib.Path, force: bool) -> None:
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out} exists and is not a folder")
     if out.is_dir() and any(out.iterdir()) and not force:
-        raise InputError(f"the output folder {out} is not empty; pass --force to write into it")
+        raise InputError(
+            f"the output folder {out} is not empty; pass --force to write into it (or --resume"
+            " to finish an interrupted run there)"
+        )
 
 
 def _errors_of_frames(V0, V1, frames, F):
@@ -203,35 +240,47 @@ def _table(rows: list[dict[str, Any]], first: str) -> str:
 # interpolate
 
 
-def _solve_frames(interp, ts, batch: int, progress: bool):
-    """All frames in batches of a fixed size (the last padded, so one compilation serves all),
-    with a progress bar; `(frames (T, V, 2), stats {name: (T,)})`."""
+def _solve_frames(interp, ts, batch: int, progress: bool, todo=None, on_batch=None, done=0):
+    """The frames `todo` (indices into `ts`; default all) in batches of a fixed size (the last
+    padded, so one compilation serves all), with a progress bar. `on_batch(indices, frames,
+    stats)` is called after every batch (to write its frames at once); `done` frames are already
+    complete (for the progress bar). Returns `(frames (len(todo), V, 2), stats {name: (n,)})`."""
     import jax.numpy as jnp
     import numpy as np
 
     T = len(ts)
-    batch = max(1, min(batch, T))
+    todo = list(range(T)) if todo is None else list(todo)
+    batch = max(1, min(batch, max(len(todo), 1)))
     start = time.perf_counter()
     frames, stats = [], []
-    _progress(0, T, start, progress)
-    for lo in range(0, T, batch):
-        chunk = np.asarray(ts[lo : lo + batch], dtype=np.float64)
+    _progress(done, T, start, progress)
+    for lo in range(0, len(todo), batch):
+        idx = todo[lo : lo + batch]
+        chunk = np.asarray([ts[i] for i in idx], dtype=np.float64)
         n = chunk.size
         if n < batch:
             chunk = np.concatenate([chunk, np.full(batch - n, chunk[-1])])
         frame = interp.solve(jnp.asarray(chunk))
-        frames.append(np.asarray(frame.vertices)[:n])
-        stats.append({k: np.asarray(v)[:n] for k, v in frame.stats.items()})
-        _progress(lo + n, T, start, progress)
+        X = np.asarray(frame.vertices)[:n]
+        st = {k: np.asarray(v)[:n] for k, v in frame.stats.items()}
+        if on_batch is not None:
+            on_batch(idx, X, st)
+        frames.append(X)
+        stats.append(st)
+        _progress(done + lo + n, T, start, progress)
+    if not frames:
+        return np.zeros((0,) + tuple(np.shape(interp.V0)), dtype=np.float64), {}
     X = np.concatenate(frames)
-    names = stats[0].keys() if stats else ()
+    names = stats[0].keys()
     return X, {k: np.concatenate([s[k] for s in stats]) for k in names}
 
 
-def _run_interpolation(interp, ts, batch: int, progress: bool):
+def _run_interpolation(interp, ts, batch: int, progress: bool, **kwargs):
     """`_solve_frames`, turning run-time solver errors into InputError-like one-line failures."""
     try:
-        return _solve_frames(interp, ts, batch, progress)
+        return _solve_frames(interp, ts, batch, progress, **kwargs)
+    except InputError:
+        raise
     except Exception as err:  # equinox run-time errors (non-convergence, invalid lengths)
         if progress:
             sys.stderr.write("\n")
@@ -245,6 +294,99 @@ def _run_interpolation(interp, ts, batch: int, progress: bool):
                 m = re.search(r"^(.*?)(?:\s*-{5,}|$)", msg)
             raise InputError(f"the interpolation failed: {m.group(1) if m else msg}") from None
         raise
+
+
+# ------------------------------------------------------------------------------------------------
+# resuming an interrupted run
+
+# Written (atomically) into the output folder when a run starts, removed when it completes: it
+# tells `--resume` which run the frames there belong to when report.json is not written yet.
+MANIFEST = ".jaxinterp-run.json"
+
+
+def _run_identity(args, ts, n_vertices: int, n_faces: int) -> dict[str, Any]:
+    """What a resumed run must share with the run it finishes."""
+    return {
+        "blend": args.blend,
+        "realize": args.realize,
+        "frame_format": args.frame_format,
+        "t": [float(t) for t in ts],
+        "n_vertices": n_vertices,
+        "n_faces": n_faces,
+    }
+
+
+def _report_identity(report: dict[str, Any]) -> dict[str, Any]:
+    frames = report["frames"]
+    return {
+        "blend": report["blend"],
+        "realize": report["realize"],
+        "frame_format": pathlib.Path(frames[0]["file"]).suffix[1:] if frames else None,
+        "t": [float(r["t"]) for r in frames],
+        "n_vertices": report["n_vertices"],
+        "n_faces": report["n_faces"],
+    }
+
+
+def _check_resumable(out: pathlib.Path, mine: dict[str, Any], frame_names) -> dict | None:
+    """Refuse to resume into a folder whose frames another run (other times, blend, ...) wrote.
+
+    The run that wrote `out` is named by its manifest (a run that did not complete) or else by
+    its report.json (a completed run). Returns that report when it describes this very run (its
+    solver statistics are kept for the frames that are not recomputed), else `None`."""
+    report = identity = None
+    try:
+        report = json.loads((out / "report.json").read_text(encoding="utf-8"))
+        report_identity = _report_identity(report)
+    except (OSError, ValueError, KeyError, TypeError, IndexError, AttributeError):
+        report = report_identity = None
+    try:
+        identity = json.loads((out / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        identity = report_identity
+    has_frames = any((out / n).exists() for n in frame_names)
+    if not isinstance(identity, dict):
+        if has_frames:
+            raise InputError(
+                f"--resume: cannot tell which run wrote the frames in {out} (no report.json and"
+                f" no {MANIFEST}); rerun with --force to recompute them"
+            )
+        return None
+    diff = [k for k in mine if identity.get(k) != mine[k]]
+    if diff and has_frames:
+        what = ", ".join(
+            "the frame times" if k == "t" else f"{k} {identity.get(k)!r} -> {mine[k]!r}"
+            for k in diff
+        )
+        raise InputError(
+            f"--resume: the frames in {out} come from a different run ({what}); resume with the"
+            " same options, or rerun with --force to recompute them"
+        )
+    return report if report_identity == mine else None
+
+
+def _complete_frame(path: pathlib.Path, n_vertices: int, F_file):
+    """The vertices `(V, 2)` of a frame file that is complete (loads, the source's vertex count
+    and faces, finite), else `None`."""
+    import numpy as np
+
+    import jaxinterp as ji
+
+    if not path.is_file():
+        return None
+    try:
+        V, F = ji.load_mesh_raw(path)
+    except (OSError, ValueError):
+        return None
+    if V.shape[0] != n_vertices or F.shape != F_file.shape or not np.array_equal(F, F_file):
+        return None
+    if V.shape[1] == 3:
+        if np.any(V[:, 2] != 0):
+            return None
+        V = V[:, :2]
+    if not np.all(np.isfinite(V)):
+        return None
+    return np.ascontiguousarray(V, dtype=np.float64)
 
 
 def _interpolate(args: argparse.Namespace) -> int:
@@ -269,14 +411,13 @@ def _interpolate(args: argparse.Namespace) -> int:
     figures = [] if args.no_figures else ["errors.png", "histograms.png"]
     if not args.no_figures and T >= 2:
         figures.append("curves.png")
-    outputs = [out / n for n in frame_names + figures + ["report.json"]]
-    if animation:
-        outputs.append(out / animation)
+    names = frame_names + figures + ["report.json"] + ([animation] if animation else [])
+    outputs = [out / n for n in names]
 
     # Inputs before anything is written or computed.
     _check_exists(source, "source")
     _check_exists(target, "target")
-    _prepare_out_dir(out, args.force)
+    _prepare_out_dir(out, args.force or args.resume)
     _check_outputs(outputs, [source, target])
     if animation and args.format == "mp4":
         import shutil
@@ -290,37 +431,70 @@ def _interpolate(args: argparse.Namespace) -> int:
     import jaxinterp as ji
 
     V0, V1, F_file, F = _load_pair(source, target)
+    identity = _run_identity(args, ts, int(V0.shape[0]), int(F.shape[0]))
+    previous = None
+    if args.resume and out.is_dir():
+        previous = _check_resumable(out, identity, frame_names)
     try:
         interp = ji.Interpolator(V0, V1, F, blend=args.blend, realize=args.realize)
     except ValueError as err:
         raise InputError(_one_line(err)) from None
 
-    progress = sys.stderr.isatty() if args.progress is None else args.progress
-    t_start = time.perf_counter()
-    X, stats = _run_interpolation(interp, ts, args.batch, progress)
-    elapsed = time.perf_counter() - t_start
-    if not np.all(np.isfinite(X)):
-        bad = np.flatnonzero(~np.all(np.isfinite(X), axis=(1, 2)))
-        raise InputError(
-            f"the interpolation produced non-finite vertices in frames {bad[:5].tolist()}"
-        )
-
+    # The frames already complete (--resume), the temporary files of an interrupted run.
+    X = np.zeros((T,) + V0.shape, dtype=np.float64)
+    done: list[int] = []
+    if out.is_dir() and (args.resume or args.force):
+        _remove_temp_files(out, names + [MANIFEST])
+    if args.resume and out.is_dir():
+        for i, name in enumerate(frame_names):
+            Vt = _complete_frame(out / name, V0.shape[0], F_file)
+            if Vt is not None:
+                X[i] = Vt
+                done.append(i)
     out.mkdir(parents=True, exist_ok=True)
-    if args.force:  # frames of an earlier run that this one does not rewrite
+    if args.force and not args.resume:  # frames of an earlier run that this one does not rewrite
         keep = set(frame_names)
         for p in out.iterdir():
             if FRAME_RE.match(p.name) and p.name not in keep and p.is_file():
                 _check_outputs([p], [source, target])
                 p.unlink()
-    for name, Vt in zip(frame_names, X, strict=True):
-        ji.save_mesh(out / name, Vt, F_file)
+    _atomic_write_text(out / MANIFEST, json.dumps(identity, indent=2) + "\n")
 
+    kept = set(done)
+    todo = [i for i in range(T) if i not in kept]
+
+    def write_batch(indices, frames, _stats):
+        bad = [i for i, Vt in zip(indices, frames, strict=True) if not np.all(np.isfinite(Vt))]
+        if bad:
+            raise InputError(f"the interpolation produced non-finite vertices in frames {bad[:5]}")
+        for i, Vt in zip(indices, frames, strict=True):
+            ji.save_mesh(out / frame_names[i], Vt, F_file)  # atomic: temporary file, rename
+            X[i] = Vt
+
+    progress = sys.stderr.isatty() if args.progress is None else args.progress
+    t_start = time.perf_counter()
+    _, new_stats = _run_interpolation(
+        interp, ts, args.batch, progress, todo=todo, on_batch=write_batch, done=len(done)
+    )
+    elapsed = time.perf_counter() - t_start
+
+    # Solver statistics: of this run's frames, and of the kept frames from the earlier report.
+    stats_rows: list[dict[str, Any] | None] = [None] * T
+    for k, i in enumerate(todo):
+        stats_rows[i] = {name: _number(v[k]) for name, v in new_stats.items()}
+    if previous is not None and len(previous["frames"]) == T:
+        for i in done:
+            old = previous["frames"][i]
+            if old.get("file") == frame_names[i] and isinstance(old.get("stats"), dict):
+                stats_rows[i] = old["stats"]
+
+    # The errors of every frame, computed from the vertices as written (bit-exact in the files).
     K, D, flip = _errors_of_frames(V0, V1, X, F)
     frames_report = []
     for i in range(T):
         row = {"index": i, "t": float(ts[i]), "file": frame_names[i]}
         row.update(_frame_summary(K[i], D[i], flip[i]))
-        row["stats"] = {k: _number(v[i]) for k, v in stats.items()}
+        row["stats"] = stats_rows[i]
         frames_report.append(row)
     mid = int(np.argmin(np.abs(ts - 0.5)))
     report = {
@@ -344,6 +518,8 @@ def _interpolate(args: argparse.Namespace) -> int:
         "figures": figures,
         "frames": frames_report,
     }
+    if args.resume:
+        report["resumed_frames"] = done  # kept from the interrupted run, not recomputed
 
     if figures:
         _write_figures(out, V0, V1, F, X, ts, K, D, mid, args)
@@ -358,12 +534,14 @@ def _interpolate(args: argparse.Namespace) -> int:
             label=f"|{args.color}_err|" if values is not None else None,
         )  # fmt: skip
     _atomic_write_text(out / "report.json", json.dumps(report, indent=2) + "\n")
+    (out / MANIFEST).unlink(missing_ok=True)  # the run is complete: report.json names it now
 
     s = report["summary"]
+    resumed = f", {len(done)} kept from the interrupted run" if args.resume else ""
     print(
         f"wrote {T} frame(s) of {F.shape[0]} faces to {out} ({args.blend} blending, {args.realize}"
-        f" realization, {elapsed:.1f} s): max |K_err| {s['max_abs_K_err']:.4g}, max |D_err|"
-        f" {s['max_abs_D_err']:.4g}, at most {s['max_flipped_faces']} flipped face(s)"
+        f" realization, {elapsed:.1f} s{resumed}): max |K_err| {s['max_abs_K_err']:.4g}, max"
+        f" |D_err| {s['max_abs_D_err']:.4g}, at most {s['max_flipped_faces']} flipped face(s)"
     )
     return 0
 
@@ -392,6 +570,7 @@ def _save_figure(fig, path: pathlib.Path) -> None:
     tmp = path.with_name(f".{path.stem}.{secrets.token_hex(4)}.tmp.png")
     try:
         fig.savefig(tmp, dpi=110)
+        _fsync(tmp)
         os.replace(tmp, path)
     finally:
         if tmp.exists():
@@ -624,6 +803,16 @@ def build_parser() -> argparse.ArgumentParser:
         help=(
             "write into a non-empty output folder (overwriting earlier results there; inputs are "
             "never overwritten)"
+        ),
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help=(
+            "finish an interrupted run in --out (no --force needed): frames already there that are"
+            " complete (they load, with the source's vertices and faces) are kept, the others"
+            " computed; report.json and the figures cover all frames. The options must be those"
+            " of the interrupted run"
         ),
     )
     p.add_argument(

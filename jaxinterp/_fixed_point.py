@@ -68,8 +68,8 @@ class Anderson(optx.AbstractFixedPointSolver):
 
     - `rtol`, `atol`: the stopping rule `||f(y) - y||_inf <= atol + rtol ||y||_inf`.
     - `memory`: the number of past residuals used.
-    - `regularization`: Tikhonov regularization of the small least-squares problem, relative to
-      its largest diagonal entry.
+    - `regularization`: Tikhonov regularization of the small least-squares problem (whose
+      columns are normalized).
     - `objective`: optional `objective(y, args) -> scalar`; an extrapolated step whose objective
       is above that of the plain step `f(y)` is replaced by the plain step.
     """
@@ -105,14 +105,16 @@ class Anderson(optx.AbstractFixedPointSolver):
         dG = jnp.where(has_prev, state.dG.at[slot].set(g - state.g_prev), state.dG)
         dF = jnp.where(has_prev, state.dF.at[slot].set(f - state.f_prev), state.dF)
         n_hist = jnp.minimum(state.count, self.memory)
-        valid = jnp.arange(self.memory) < n_hist
-        dG_v = jnp.where(valid[:, None], dG, 0.0)
-        dF_v = jnp.where(valid[:, None], dF, 0.0)
-        A = dG_v @ dG_v.T
-        reg = self.regularization * jnp.maximum(jnp.max(jnp.diag(A)), 1e-300)
-        A = A + jnp.diag(jnp.where(valid, reg, 1.0))
-        gamma = jnp.linalg.solve(A, dG_v @ g)
-        gamma = jnp.where(valid & jnp.all(jnp.isfinite(gamma)), gamma, 0.0)
+        # Each history pair is scaled by the norm of its residual difference, so the small
+        # least-squares problem stays well conditioned as the residuals vanish; every division
+        # and the solve are guarded (double `where`), which keeps the unrolled derivative finite.
+        norms2 = jnp.sum(dG**2, axis=1)
+        ok = (jnp.arange(self.memory) < n_hist) & (norms2 > 0)
+        scale = jnp.sqrt(jnp.where(ok, norms2, 1.0))
+        dG_v = jnp.where(ok[:, None], dG / scale[:, None], 0.0)
+        dF_v = jnp.where(ok[:, None], dF / scale[:, None], 0.0)
+        A = dG_v @ dG_v.T + jnp.diag(jnp.where(ok, self.regularization, 1.0))
+        gamma = jnp.where(ok, jnp.linalg.solve(A, dG_v @ g), 0.0)
         candidate = (f - gamma @ dF_v).reshape(y.shape)
         if self.objective is None:
             take = jnp.array(True)

@@ -128,8 +128,9 @@ class LocalGlobal(AbstractRealization):
     - `adjoint_rtol`, `adjoint_max_steps`: the GMRES (restarted every 100 steps) of the implicit
       adjoint. Its system `I - dG/dx` is as ill-conditioned as the iteration is slow (on strong
       deformations, hundreds of steps), which makes a gradient cost tens of forward passes.
-    - `adjoint`: replaces the implicit adjoint, e.g. `optimistix.RecursiveCheckpointAdjoint()` to
-      differentiate the unrolled iterations (for checking; much more expensive).
+    - `adjoint`: replaces `default_adjoint()` (implicit for ARAP, unrolled for AEAP), e.g.
+      `optimistix.RecursiveCheckpointAdjoint()` to differentiate the unrolled iterations of
+      ARAP (for checking; much more expensive).
     - `throw`: raise (through `equinox.error_if`) when the iteration does not converge.
 
     Frame statistics: `"iterations"`, `"energy"` (Eq. 19 or 21 at the result),
@@ -187,22 +188,13 @@ class LocalGlobal(AbstractRealization):
 
     def __call__(self, interp, t):
         X0, args, stats = self.initial(interp, t)
-        adjoint = self.adjoint or optx.ImplicitAdjoint(
-            linear_solver=lx.GMRES(
-                rtol=self.adjoint_rtol,
-                atol=0.0,
-                max_steps=self.adjoint_max_steps,
-                restart=100,
-                stagnation_iters=self.adjoint_max_steps,
-            )
-        )
         X, steps, converged = solve_fixed_point(
             self.step,
             X0,
             args,
             solver=self.fixed_point_solver(),
             max_steps=self.max_steps,
-            adjoint=adjoint,
+            adjoint=self.adjoint or self.default_adjoint(),
         )
         if self.throw:
             X = eqx.error_if(
@@ -221,6 +213,28 @@ class LocalGlobal(AbstractRealization):
             "initial_energy": initial_energy,
             "converged": converged,
         }
+
+    def default_adjoint(self) -> optx.AbstractAdjoint:
+        """ARAP: the implicit adjoint (matrix-free GMRES). AEAP: the unrolled iteration.
+
+        AEAP's energy (Eq. 21) vanishes on every area-preserving map, so its fixed points form a
+        family (of dimension `B - 1` on a disk with `B` boundary vertices): `I - dG/dx` is
+        singular there and the frame is the member the iteration reaches from its LSCM start.
+        Its derivative is that of the iteration itself, through the unrolled loop
+        (`optimistix.RecursiveCheckpointAdjoint`), which costs memory and time in proportion to
+        the iterations.
+        """
+        if self.mode == "aeap":
+            return optx.RecursiveCheckpointAdjoint()
+        return optx.ImplicitAdjoint(
+            linear_solver=lx.GMRES(
+                rtol=self.adjoint_rtol,
+                atol=0.0,
+                max_steps=self.adjoint_max_steps,
+                restart=100,
+                stagnation_iters=self.adjoint_max_steps,
+            )
+        )
 
 
 def arap() -> LocalGlobal:

@@ -1,5 +1,7 @@
 """ARAP handle deformation (`jaxinterp.deform.arap`)."""
 
+import warnings
+
 import numpy as np
 import pytest
 from conftest import data_path
@@ -109,6 +111,25 @@ def test_matches_libigl_arap():
     assert np.abs(U - X).max() <= 1e-7 * bbox_diagonal(V)
 
 
+def test_injective_on_flip_free_targets():
+    """Where Local/Global is flip-free the continuation gives a nearby flip-free deformation
+    (the barrier changes the energy a little), exactly on the handles; rest targets give the
+    rest mesh."""
+    V, F = _strip()
+    h, T = _bend(V)
+    X = arap(V, F, h, T, rtol=1e-11)
+    Y = _no_warning(arap, V, F, h, T, method="injective")
+    np.testing.assert_array_equal(Y[h], T)
+    assert np.all(signed_areas(Y, F) > 0)
+    assert np.abs(Y - X).max() <= 0.02 * bbox_diagonal(V)
+    assert _energy(V, F, X) <= _energy(V, F, Y) <= 1.05 * _energy(V, F, X)
+    np.testing.assert_allclose(arap(V, F, h, V[h], method="injective"), V, atol=1e-14)
+    # a rigid motion of the handles: the continuation follows it exactly
+    R = lambda X: rotate(X, 0.7) + np.array([1.0, -0.5])
+    Z = arap(V, F, h, R(V[h]), method="injective")
+    assert np.abs(Z - R(V)).max() <= 1e-8 * bbox_diagonal(V)
+
+
 def test_single_handle_translates():
     V, F = grid(5)
     X = arap(V, F, [12], [[3.0, 4.0]])
@@ -124,36 +145,80 @@ def _constraints(name):
     return C[:, 0].astype(np.int64), C[:, -2:]
 
 
+def _no_warning(f, *args, **kwargs):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        return f(*args, **kwargs)
+
+
 def test_gecko_constraints_are_flip_free():
     mesh = ji.load_mesh(data_path("planar", "gecko.obj"))
     h, T = _constraints("gecko")  # `index x y`: 60 positional constraints
     assert len(h) == 60
-    X = arap(mesh.vertices, mesh.faces, h, T)
+    X = _no_warning(arap, mesh.vertices, mesh.faces, h, T)  # plain ARAP: no fallback
     np.testing.assert_allclose(X[h], T, atol=1e-10, rtol=0)
     assert not np.any(np.asarray(ji.flipped_faces(X, mesh.faces)))
     d = bbox_diagonal(mesh.vertices)
     assert _one_step_moves(mesh.vertices, mesh.faces, X, h) <= 1e-7 * d
+    # "auto" keeps the Local/Global result when it is flip-free
+    np.testing.assert_array_equal(arap(mesh.vertices, mesh.faces, h, T, method="local-global"), X)
 
 
-def test_pants_constraints_fold_under_arap():
+def _check_flip_free(mesh, h, T, X):
+    V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    np.testing.assert_allclose(X[h], T, atol=1e-12, rtol=0)  # the handles exactly on target
+    ratio = signed_areas(X, F) / signed_areas(V, F)
+    assert ratio.min() > 0.05, ratio.min()  # no flipped face, none nearly collapsed
+    return ratio
+
+
+def test_pants_constraints_fold_under_local_global():
     """The flip-free-parametrization handles pull single vertices hard: the ARAP minimizer
-    flips the two triangles at two handles (libigl's ARAP flips the same ones), and `arap`
-    refuses it with the count."""
+    flips the two triangles at two handles (libigl's ARAP flips the same ones), and
+    `method="local-global"` refuses it with the count."""
     mesh = ji.load_mesh(data_path("planar", "pants.obj"))
     h, T = _constraints("pants")  # `index rest_x rest_y target_x target_y`
     C = np.loadtxt(data_path("planar", "pants_constraints.txt"), ndmin=2)
     np.testing.assert_allclose(mesh.vertices[h], C[:, 1:3], atol=1e-6)  # snapped rest positions
     with pytest.raises(ValueError, match=r"fold the mesh: 2 face\(s\) flipped"):
-        arap(mesh.vertices, mesh.faces, h, T)
+        arap(mesh.vertices, mesh.faces, h, T, method="local-global")
+
+
+def test_pants_constraints_flip_free_by_the_fallback():
+    """`method="auto"` warns with the Local/Global flip count and returns the flip-free
+    continuation: handles on target, no face below ~1/4 of its rest area, ARAP energy within
+    ~5% of the (folded) ARAP minimizer's, and a stationary point of ARAP + barrier."""
+    from jaxinterp._flatten import _DistortionEnergy
+
+    mesh = ji.load_mesh(data_path("planar", "pants.obj"))
+    V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    h, T = _constraints("pants")
+    with pytest.warns(UserWarning, match=r"ARAP minimizer flips 2 face\(s\).*flip-free"):
+        X = arap(V, F, h, T)
+    ratio = _check_flip_free(mesh, h, T, X)
+    assert ratio.min() > 0.2
+    arap_energy = _DistortionEnergy(V[F], F, len(V), arap=1.0, sd=0.0)
+    e_min = 0.0119371  # the Local/Global minimizer's ARAP energy (with 2 flipped faces)
+    assert e_min < arap_energy.value(X)[0] < 1.06 * e_min
+    energy = _DistortionEnergy(V[F], F, len(V), arap=1.0, sd=1e-2)
+    E, svd = energy.value(X)
+    G = energy.gradient(svd)
+    G[h] = 0
+    assert np.abs(G).max() <= 1e-4 * np.abs(energy.gradient(energy.value(X * 1.01)[1])).max()
+    # method="injective" is the same computation, without the Local/Global try or the warning
+    np.testing.assert_array_equal(_no_warning(arap, V, F, h, T, method="injective"), X)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name, flips", [("arm", 2), ("worm", 3)])
-def test_large_constraint_sets_fold_under_arap(name, flips):
+def test_large_constraint_sets_flip_free_by_the_fallback(name, flips):
+    """~8 s each: Local/Global folds (libigl's ARAP too), the fallback does not."""
     mesh = ji.load_mesh(data_path("planar", f"{name}.obj"))
     h, T = _constraints(name)
     with pytest.raises(ValueError, match=rf"fold the mesh: {flips} face\(s\) flipped"):
-        arap(mesh.vertices, mesh.faces, h, T)
+        arap(mesh.vertices, mesh.faces, h, T, method="local-global")
+    X = _no_warning(arap, mesh.vertices, mesh.faces, h, T, method="injective")
+    assert _check_flip_free(mesh, h, T, X).min() > 0.15
 
 
 # --------------------------------------------------------------------------------------------------
@@ -190,7 +255,13 @@ def test_refuses_folding_targets():
     h = np.append(boundary, centre)
     T = np.vstack([V[boundary], [[1.3, 0.5]]])
     with pytest.raises(ValueError, match=r"fold the mesh: \d+ face\(s\) flipped"):
-        arap(V, F, h, T)
+        arap(V, F, h, T, method="local-global")
+    # the fallback gets stuck where the pulled vertex reaches the held boundary, x = 1: 5/8 of
+    # the way from 0.5 to 1.3
+    with pytest.warns(UserWarning, match="flip-free continuation"):
+        with pytest.raises(ValueError, match=r"got stuck 62\.5\d*% of the way") as info:
+            arap(V, F, h, T)
+    assert "collapses first" in str(info.value)
 
 
 def test_non_convergence_and_bad_options():
@@ -206,3 +277,7 @@ def test_non_convergence_and_bad_options():
         arap(V, F, h, T, initial=np.zeros((3, 2)))
     with pytest.raises(ValueError):
         arap(V[:, :1], F, h, T)  # invalid mesh
+    with pytest.raises(ValueError, match="unknown method"):
+        arap(V, F, h, T, method="slim")
+    with pytest.raises(ValueError, match="barrier"):
+        arap(V, F, h, T, barrier=0.0)

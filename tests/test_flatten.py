@@ -1,12 +1,25 @@
 """Flattening disk-topology 3D surfaces into planar meshes with the package's own LSCM."""
 
+import warnings
+
 import numpy as np
 import pytest
 from conftest import data_path
 from meshes import _grid, area_centroid, bbox_diagonal, grid, signed_areas
 
 import jaxinterp as ji
-from jaxinterp._flatten import flatten, flatten_file, isometric_soup
+from jaxinterp._flatten import (
+    _boundary_crossings,
+    _BoundaryBarrier,
+    _DistortionEnergy,
+    _isometric_soup_np,
+    _max_step,
+    _reference_gradients,
+    _signed_svd,
+    flatten,
+    flatten_file,
+    isometric_soup,
+)
 from jaxinterp._mesh import mesh_topology
 
 
@@ -47,7 +60,9 @@ def _pins(F, n):
 
 def test_flatten_spothead_is_valid_and_interpolates():
     V, F = ji.load_mesh_raw(data_path("surfaces", "spothead.obj"))
-    mesh = flatten(V, F)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # LSCM is flip-free here: no fallback, no warning
+        mesh = flatten(V, F)
     assert isinstance(mesh, ji.Mesh)
     assert mesh.n_vertices == len(V) and np.array_equal(mesh.faces, F)  # nothing removed
     areas = signed_areas(mesh.vertices, mesh.faces)
@@ -67,22 +82,56 @@ def test_flatten_spothead_is_valid_and_interpolates():
 def test_flatten_file_matches_flatten():
     path = data_path("surfaces", "spothead.obj")
     V, F = ji.load_mesh_raw(path)
-    np.testing.assert_array_equal(flatten_file(path).vertices, flatten(V, F).vertices)
+    X = flatten(V, F).vertices
+    np.testing.assert_array_equal(flatten_file(path).vertices, X)
+    np.testing.assert_array_equal(flatten(V, F, method="lscm").vertices, X)  # "auto" is LSCM here
 
 
-def test_flatten_camel_is_refused_for_lscm_flips():
+def _conformal_distortion(V3, F, X):
+    """Per-face `K = s1 / s2` of the map from the 3D triangles to `X`, and the face areas."""
+    P = _isometric_soup_np(np.asarray(V3, dtype=np.float64)[F])
+    g, area = _reference_gradients(P)
+    s1, s2, _, _ = _signed_svd(np.swapaxes(X[F], 1, 2) @ g)
+    return s1 / s2, area
+
+
+def test_flatten_camel_is_refused_by_lscm():
     """LSCM is not injective: on camel_b its flattening flips boundary faces at the feet (the
     conformal factor there is ~1e-5), whichever two boundary vertices are pinned. libigl's LSCM
     with the same pins flips the same faces, so the refusal is LSCM's, not a bug."""
     V, F = ji.load_mesh_raw(data_path("surfaces", "camel_b.obj"))
     with pytest.raises(ValueError, match=r"flipped") as info:
-        flatten(V, F)
+        flatten(V, F, method="lscm")
     count = int(str(info.value).split(" has ")[1].split()[0])
-    assert count > 0
+    assert count == 8
     igl = pytest.importorskip("igl")
     b = _pins(F, len(V)).astype(np.int64)
     uv, _ = igl.lscm(V, F.astype(np.int64), b, np.array([[0.0, 0.0], [1.0, 0.0]]))
     assert int(np.sum(signed_areas(uv, F) <= 0)) == count
+
+
+def test_flatten_camel_falls_back_to_an_injective_embedding():
+    """`method="auto"` warns with LSCM's flip count and returns the injective method's result:
+    flip-free, its boundary a simple polygon (an embedding), the 3D area, moderate conformal
+    distortion (max K ~3.2, area-weighted mean ~1.14; LSCM's own is unusable there)."""
+    V, F = ji.load_mesh_raw(data_path("surfaces", "camel_b.obj"))
+    with pytest.warns(UserWarning, match=r"LSCM flips 8 face\(s\).*injective method"):
+        mesh = flatten(V, F)
+    X, Fm = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    assert np.array_equal(Fm, F) and X.shape == (len(V), 2)
+    areas = signed_areas(X, F)
+    assert np.all(areas > 0)
+    loop = mesh_topology(np.asarray(F), len(V)).boundary_loops[0]
+    assert _boundary_crossings(X, np.asarray(loop)) == 0
+    np.testing.assert_allclose(areas.sum(), _areas_3d(V, F).sum(), rtol=1e-12)
+    assert np.abs(area_centroid(X, F)).max() <= 1e-12 * bbox_diagonal(V)
+    K, area = _conformal_distortion(V, F, X)
+    assert K.max() < 4.0, K.max()
+    assert np.sum(K * area) / area.sum() < 1.2
+    # `method="injective"` is the same computation, without the LSCM try or the warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        np.testing.assert_array_equal(flatten(V, F, method="injective").vertices, X)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -120,6 +169,21 @@ def test_planar_mesh_flattens_to_itself(source, rng):
     # (V, 2) input is read as z = 0
     err, _ = _rigid_fit_error(V, flatten(V, F).vertices)
     assert err <= tol
+
+
+@pytest.mark.parametrize("source", ["grid", "figure"])
+def test_injective_method_flattens_a_planar_mesh_to_itself(source, rng):
+    """The symmetric Dirichlet energy is minimal (zero) at an isometry, and Newton from Tutte's
+    embedding gets there with the boundary free."""
+    if source == "grid":
+        V, F = grid(6)
+    else:
+        m = ji.demo_mesh("figure", 200)
+        V, F = np.asarray(m.vertices), np.asarray(m.faces)
+    X = flatten(_lift(V, _random_rotation(rng), (1.0, 2.0, 3.0)), F, method="injective").vertices
+    err, scale = _rigid_fit_error(V, X)
+    assert err <= 1e-8 * bbox_diagonal(V), err
+    assert abs(scale - 1) <= 1e-9
 
 
 def test_developable_cylinder_unrolls_exactly():
@@ -216,6 +280,8 @@ def test_refuses_handles():
 
 def test_refuses_bad_input():
     V, F = _octahedron()
+    with pytest.raises(ValueError, match="unknown method"):
+        flatten(V, F[1:], method="tutte")
     F_open = F[1:]
     with pytest.raises(ValueError, match="unreferenced"):
         flatten(np.vstack([V, [[5.0, 5.0, 5.0]]]), F_open)  # nothing is removed silently
@@ -233,3 +299,77 @@ def test_refuses_bad_input():
         G = F_open.copy()
         G[0] = G[0, ::-1]
         flatten(V, G)
+
+
+# --------------------------------------------------------------------------------------------------
+# the injective machinery
+
+
+def test_signed_svd_and_max_step(rng):
+    J = rng.normal(size=(50, 2, 2))
+    s1, s2, U, V = _signed_svd(J)
+    np.testing.assert_allclose(U * np.stack([s1, s2], 1)[:, None, :] @ np.swapaxes(V, 1, 2), J)
+    np.testing.assert_allclose(s1 * s2, np.linalg.det(J))
+    assert (
+        np.all(s1 >= np.abs(s2))
+        and np.allclose(np.linalg.det(U), 1)
+        and np.allclose(np.linalg.det(V), 1)
+    )
+    V0, F = grid(4)
+    for _ in range(5):
+        D = rng.normal(size=V0.shape)
+        t, face = _max_step(V0, D, F)
+        assert 0 < t < np.inf
+        areas = signed_areas(V0 + t * D, F)
+        assert abs(areas[face]) <= 1e-9 and np.all(signed_areas(V0 + 0.999 * t * D, F) > 0)
+    assert _max_step(V0, np.ones_like(V0), F) == (np.inf, -1)  # a translation collapses nothing
+
+
+@pytest.mark.parametrize("arap, sd", [(1.0, 0.0), (0.0, 1.0), (1.0, 0.01)])
+def test_distortion_energy_derivatives(arap, sd, rng):
+    """The gradient matches finite differences, and so does the Hessian where it needs no
+    projection (every face stretched, so the twist eigenvalue is positive)."""
+    V, F = grid(3)
+    energy = _DistortionEnergy(V[F], F, len(V), arap=arap, sd=sd)
+    X = 1.6 * V @ np.array([[0.8, -0.6], [0.6, 0.8]]).T + 0.03 * rng.normal(size=V.shape)
+    E, svd = energy.value(X)
+    G = energy.gradient(svd).ravel()
+    H = energy.hessian(svd).toarray()
+    assert np.allclose(H, H.T) and np.linalg.eigvalsh(H).min() > -1e-9
+    step = 1e-6
+    for k in rng.choice(X.size, size=8, replace=False):
+        dX = np.zeros(X.size)
+        dX[k] = step
+        Ep, svd_p = energy.value(X + dX.reshape(X.shape))
+        Em, svd_m = energy.value(X - dX.reshape(X.shape))
+        assert abs((Ep - Em) / (2 * step) - G[k]) <= 1e-6 * (1 + abs(G[k]))
+        dG = (energy.gradient(svd_p).ravel() - energy.gradient(svd_m).ravel()) / (2 * step)
+        np.testing.assert_allclose(dG, H[:, k], atol=1e-5 * (1 + np.abs(H).max()))
+    assert energy.value(V)[0] == 0.0  # the rest pose
+    Y = V.copy()
+    Y[4] = [2.0, 2.0]  # drags the centre vertex across its neighbours
+    assert energy.value(Y)[0] == np.inf
+
+
+def test_boundary_crossings_and_barrier(rng):
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    loop = np.arange(4)
+    assert _boundary_crossings(square, loop) == 0
+    assert _boundary_crossings(square[[0, 1, 3, 2]], loop) == 1  # a bow-tie
+    # the barrier: zero when far, its gradient by finite differences when near
+    V, F = grid(4)
+    outer = mesh_topology(F, len(V), V).boundary_loops[0]
+    inner = _DistortionEnergy(V[F], F, len(V), arap=0.0, sd=1.0)
+    energy = _BoundaryBarrier(inner, np.asarray(outer), eps=0.5, weight=0.1)
+    assert energy.value(V)[0] > 0  # opposite sides of the small grid are within eps
+    far = _BoundaryBarrier(inner, np.asarray(outer), eps=0.05, weight=0.1)
+    assert far.value(V)[0] == inner.value(V)[0]
+    X = V + 0.01 * rng.normal(size=V.shape)
+    E, cache = energy.value(X)
+    G = energy.gradient(cache).ravel()
+    step = 1e-7
+    for k in rng.choice(X.size, size=8, replace=False):
+        dX = np.zeros(X.size)
+        dX[k] = step
+        num = energy.value(X + dX.reshape(X.shape))[0] - energy.value(X - dX.reshape(X.shape))[0]
+        assert abs(num / (2 * step) - G[k]) <= 1e-5 * (1 + abs(G[k]))

@@ -44,10 +44,10 @@ TIMES = (0.0, 0.5, 1.0)
 
 # The small mesh's realizations: tight enough for finite differences (and shared with the endpoint
 # checks so that one compiled program serves both). AEAP's fixed point is not isolated (see
-# `test_gradients`): it must not throw, so that the gradient check can report what it finds.
+# `test_gradients`), so its gradient is that of the unrolled iteration (the library's default).
 SMALL_REALIZATIONS = {
     "arap": ji.LocalGlobal(mode="arap", rtol=1e-12, max_steps=2000),
-    "aeap": ji.LocalGlobal(mode="aeap", rtol=1e-12, max_steps=2000, throw=False),
+    "aeap": ji.LocalGlobal(mode="aeap", rtol=1e-12, max_steps=2000),
     "baxter": ji.Baxter(solver=ji.CG(rtol=1e-13)),
 }
 
@@ -278,13 +278,14 @@ def test_gradients(mode):
     gradient against the unrolled one (`RecursiveCheckpointAdjoint`, plain iteration run to a
     tighter tolerance than the implicit one's forward solve).
 
-    AEAP (expected to fail until the library decides what its derivative is): its energy
-    (Eq. 21) vanishes on every area-preserving map, and a disk mesh has `2V - 3 = F + B - 1`
-    shape degrees of freedom against `F` area constraints, so its fixed points form a family of
-    dimension `B - 1`. On this mesh (B = 24) `I - dG/dX` at the converged AEAP frame has exactly
-    23 singular values below 1e-12 (ARAP: none below 0.2), GMRES in the implicit adjoint
-    stagnates, and the frame depends on the solver: Anderson and plain iteration reach different
-    exactly area-preserving frames, whose finite-difference derivatives differ by ~4e-3.
+    AEAP: its energy (Eq. 21) vanishes on every area-preserving map, and a disk mesh has
+    `2V - 3 = F + B - 1` shape degrees of freedom against `F` area constraints, so its fixed
+    points form a family of dimension `B - 1`. On this mesh (B = 24) `I - dG/dX` at the converged
+    AEAP frame has exactly 23 singular values below 1e-12 (ARAP: none below 0.2), so the implicit
+    adjoint is ill-posed and the library differentiates AEAP's unrolled (Anderson) iteration by
+    default; that is what is checked against finite differences. The frame depends on the
+    solver (Anderson and plain iteration reach different area-preserving frames), so AEAP is not
+    compared with the unrolled plain iteration.
     """
     V0, V1, F = pair("small-moderate")
     rng = np.random.default_rng(11)
@@ -333,7 +334,7 @@ def test_gradients(mode):
     else:
         print(f"{mode} FD only: {fd}")
 
-    if mode != "baxter" and g_t is not None:
+    if mode == "arap" and g_t is not None:
         unrolled = ji.LocalGlobal(
             mode=mode,
             rtol=1e-13,

@@ -1,0 +1,1281 @@
+"""Speed and scale: one table of per-frame time, memory and throughput against libigl and SciPy.
+
+    .venv/bin/python benchmarks/run.py [--sizes 1000 10000 100000] [--quick] [--json PATH]
+        [--only lscm,arap,bff,grad,batch,kernel,profile] [--devices 2] [--repeats 5]
+        [--real full|coarse|none] [--batch-max-faces 20000] [--memory-budget-gib G]
+
+Inputs: generated meshes `ji.demo_mesh("blob", n_faces=N)` with the high-distortion target
+`ji.deform.tutte(V0, F)`, and (not with `--quick`) the real pairs of `shared/data/pairs`
+(`{horse,giraffe,elephant,deer}_{rest,deformed}.obj`, ~9k faces; `--real coarse` for the ~1.5k
+versions), each skipped with a message when absent. float64 throughout; JAX's default device
+(CPU unless a GPU build is installed).
+
+Every row pairs one of our computations with one baseline measured in the same run, on the same
+mesh, and gives `ratio = ours / baseline` (below 1: ours is faster). The rows:
+
+- `lscm chol` / `lscm cg`: a frame of log blending + LSCM with the default solver
+  (`ji.Cholesky()`: cholespy behind `jax.pure_callback`) and with `ji.CG`, against
+  `igl.lscm(V0, F, pins, V0[pins])` (the same two pins; libigl assembles and factorizes inside
+  every call) and against the SciPy pipeline of `bench_lscm.ScipyLSCM` (closed-form blend, the
+  soup's corner Laplacian, the pinned 2V system factorized by `splu`, area normalization and
+  alignment: a frame's matrix depends on t, so every frame factorizes).
+- `arap conv`: log + `ji.LocalGlobal()` (default: Anderson, rtol 1e-9) to convergence, against
+  (i) the SciPy pipeline (`bench_lscm.ScipyLSCM` start, `bench_arap.ScipyLocalGlobal`: the soup's
+  pinned Laplacian prefactored once per frame by `splu`, closed-form rotations) iterated plainly
+  with the SAME stopping rule and gauge fixing as ours (`||x_{k+1} - x_k||_inf <= rtol
+  ||x_{k+1}||_inf`; its iteration count is in the baseline's name); (ii) the same SciPy pipeline
+  with the SAME NUMBER of iterations as ours; (iii) libigl `arap_precomputation` +
+  `arap_solve(max_iter = our count)` from the same LSCM start (libigl cannot take a soup: its
+  rest shape is the source mesh, a same-size problem with the same per-iteration work). The
+  precomputation is a per-frame cost in an interpolation (the soup changes with t), so the ratio
+  is to precompute + solve; the solve alone is in the note.
+- `arap fixed-k` (k = 10, 50): `LocalGlobal(max_steps=k, throw=False, accelerate=False, rtol=0)`,
+  exactly k plain iterations, against libigl and SciPy with k iterations.
+- `arap per iteration`: (fixed-50 - fixed-10) / 40 for ours, the SciPy loop and libigl.
+- `bff`: log edge-length blending + `ji.BFF()`; no libigl/SciPy BFF exists, so the baselines
+  are `igl.lscm` (a conformal flattening of the same size) and our `lscm chol`.
+- `grad lscm` / `grad arap`: one `jax.grad` of `sum(W * frame)` with respect to `(t, V0, V1)`
+  (implicit adjoints), against the forward pass of the same jitted loss.
+- `batch <r> T=64`: one vmapped call `interp(ts)` of 64 frames against a Python loop of 64 calls
+  `interp(t)`; per-frame milliseconds (frames per second in the note). The measured times differ
+  from the warm-up's and from each other's, and the factor cache is cleared before each
+  measurement, so no factorization is reused across measurements.
+- `kernel log`: `ji.blend_jacobians` (jit, ahead of time) on random Jacobians, against the
+  closed-form NumPy kernel and `np.linalg.svd` (`bench_blend`).
+- `profile ...`: the host factorizations behind the default solver (cholespy and SciPy's `splu`
+  on the matrices our frames factor) against libigl's whole `lscm` / `arap_precomputation`.
+- `batch lscm T=64 2dev` (`--devices 2`): the batched LSCM re-run in a subprocess with
+  `XLA_FLAGS=--xla_force_host_platform_device_count=2`, `interp(ts, devices="all")` against the
+  one-device call in the same subprocess; the frames must be equal.
+
+Timing: ours are medians of `--repeats` steady-state calls (`--repeats-large` at >= 50k faces),
+blocked with `block_until_ready`, each at a different t in [0.4, 0.6] with the factor cache
+(`jaxinterp._host_solve.CACHE`) cleared first; the first call (t = 0.5: tracing, compilation and
+one run) is reported apart as `compile_s` = first call - steady median. Baselines are medians of
+the same number of calls after one warm-up.
+
+Memory: `CPU memory_stats()` is not available in JAX, and `tracemalloc` does not see XLA's
+buffers, so the process's resident-set high-water mark is read from `/proc/self/status`
+(`VmHWM`) after resetting it (`echo 5 > /proc/self/clear_refs`, Linux >= 4.0) at the start of each
+case (compile and all its runs included). `peak_MiB` is that high-water mark, `+MiB` its excess
+over the resident set at the start of the case (memory already held by the allocator can be
+reused, so `+MiB` is a lower bound of what the case needs from scratch). Where the mark cannot be
+reset, `getrusage` is used and `+MiB` is the growth of the process maximum (marked `~`).
+
+Goals of the issue "Speed and scale", marked PASS/FAIL below the table:
+(a) `arap conv` at 10k faces no slower than the SciPy prefactored pipeline with the same
+    stopping rule, and faster than libigl (precompute + solve) with the same iteration count;
+(b) `lscm chol` faster than `igl.lscm`; (c) T = 64 batched >= 2x the throughput of the loop;
+(d) the blending kernel within 2x of the best NumPy kernel; (e) one gradient through log + LG-ARAP
+at most 3x its forward time; (f) 100k faces end to end (lscm, arap, bff frames) completed with a
+peak RSS within `--memory-budget-gib` (default: half of the physical memory, the machine being
+shared).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import pathlib
+import resource
+import statistics
+import subprocess
+import sys
+import time
+import traceback
+from collections.abc import Callable
+from typing import Any
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import scipy.sparse.linalg  # noqa: E402
+
+HERE = pathlib.Path(__file__).resolve().parent
+try:
+    import jaxinterp as ji
+except ImportError:  # run from a checkout without installing
+    sys.path.insert(0, str(HERE.parent))
+    import jaxinterp as ji
+sys.path.insert(0, str(HERE))
+
+import bench_arap  # noqa: E402
+import bench_blend  # noqa: E402
+import bench_lscm  # noqa: E402
+from _timing import block, compile_jit, median_time, print_table, write_json  # noqa: E402
+
+from jaxinterp._host_solve import CACHE  # noqa: E402
+
+GROUPS = ("lscm", "arap", "bff", "grad", "batch", "kernel", "profile")
+DATA = HERE.parents[1] / "shared" / "data" / "pairs"
+if not DATA.exists():
+    DATA = pathlib.Path("/work/shared/data/pairs")
+REAL = ("horse", "giraffe", "elephant", "deer")
+FIXED = (10, 50)
+T_BATCH = 64
+COLUMNS = [
+    "mesh",
+    "case",
+    "ours_ms",
+    "compile_s",
+    "iters",
+    "+MiB",
+    "peak_MiB",
+    "baseline",
+    "base_ms",
+    "base+MiB",
+    "ratio",
+    "goal",
+    "note",
+]
+
+
+def log(*msg: Any) -> None:
+    print(*msg, file=sys.stderr, flush=True)
+
+
+# --------------------------------------------------------------------------------------------------
+# memory: the resident-set high-water mark of one case
+
+
+def _status_kib(field: str) -> int | None:
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return None
+
+
+def _reset_hwm() -> bool:
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _maxrss_kib() -> int:
+    return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)  # KiB on Linux
+
+
+class Peak:
+    """`with Peak() as m: ...`; then `m.peak_mib` (high-water RSS) and `m.plus_mib` (excess)."""
+
+    def __enter__(self) -> Peak:
+        gc.collect()
+        self.exact = _reset_hwm() and _status_kib("VmHWM") is not None
+        self.start = _status_kib("VmRSS") or 0
+        self.max_before = _maxrss_kib()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.exact:
+            peak = _status_kib("VmHWM") or 0
+            self.peak_mib = peak / 1024
+            self.plus_mib = max(peak - self.start, 0) / 1024
+        else:
+            peak = _maxrss_kib()
+            self.peak_mib = peak / 1024
+            self.plus_mib = max(peak - self.max_before, 0) / 1024
+
+    def fmt(self) -> tuple[float, float | str]:
+        return self.peak_mib, (self.plus_mib if self.exact else f"~{self.plus_mib:.4g}")
+
+
+# --------------------------------------------------------------------------------------------------
+# timing
+
+
+def steady(fn: Callable[[Any], Any], ts: Any, clear: bool = True) -> tuple[float, Any]:
+    """Median seconds of `fn(t)` over the times `ts` (cache cleared before each), last result."""
+    times, out = [], None
+    for t in ts:
+        if clear:
+            CACHE.clear()
+        start = time.perf_counter()
+        out = block(fn(t))
+        times.append(time.perf_counter() - start)
+    return statistics.median(times), out
+
+
+def strong(t: float) -> jax.Array:
+    """`t` as a float64 array that is not weakly typed (so warm-up and timed calls share a trace:
+    a Python float is weakly typed and a NumPy scalar is not, and `jax.jit` retraces on that)."""
+    return jnp.asarray(np.float64(t))
+
+
+def once(fn: Callable[[], Any]) -> tuple[float, Any]:
+    start = time.perf_counter()
+    out = block(fn())
+    return time.perf_counter() - start, out
+
+
+def baseline(fn: Callable[[Any], Any], ts: Any) -> dict[str, Any]:
+    """One warm-up call, then the median over `ts`, in a `Peak` block."""
+    with Peak() as mem:
+        fn(ts[0])
+        s, out = steady(fn, ts, clear=False)
+    return {"s": s, "out": out, "mem": mem}
+
+
+def ours(make: Callable[[], Any], ts: Any) -> dict[str, Any]:
+    """Builds the interpolator, first call at t = 0.5 (compile), then the median over `ts`."""
+    with Peak() as mem:
+        interp = make()
+        CACHE.clear()
+        first, _ = once(lambda: interp.solve(0.5))
+        s, frame = steady(interp.solve, ts)
+    return {
+        "s": s,
+        "compile_s": max(first - s, 0.0),
+        "frame": frame,
+        "mem": mem,
+        "interp": interp,
+    }
+
+
+def error_text(err: BaseException) -> str:
+    lines = [m.strip() for m in str(err).split("\n") if m.strip()]
+    text = next((m for m in lines if "rror" in m or "did not" in m), lines[0] if lines else "")
+    return f"{type(err).__name__}: {text}"[:160]
+
+
+# --------------------------------------------------------------------------------------------------
+# inputs
+
+
+class Mesh:
+    def __init__(self, label: str, V0: np.ndarray, V1: np.ndarray, F: np.ndarray, generated: bool):
+        self.label, self.V0, self.V1, self.F, self.generated = label, V0, V1, F, generated
+        self.faces = int(F.shape[0])
+        self.diag = float(np.linalg.norm(V0.max(axis=0) - V0.min(axis=0)))
+        self.conn = ji.Interpolator(V0, V1, F, "log", ji.LSCM(solver=ji.CG())).conn
+        self.pins = np.asarray(self.conn.pins, dtype=np.int64)
+        self.F64 = np.asarray(self.conn.F, dtype=np.int64)
+        self.results: dict[str, Any] = {}
+
+
+def generated_mesh(n_faces: int) -> Mesh:
+    m = ji.demo_mesh("blob", n_faces=n_faces)
+    V0 = np.asarray(m.vertices, dtype=np.float64)
+    F = np.asarray(m.faces, dtype=np.int32)
+    return Mesh(f"blob-{len(F)}", V0, ji.deform.tutte(V0, F), F, generated=True)
+
+
+def real_meshes(which: str) -> tuple[list[Mesh], list[str]]:
+    if which == "none":
+        return [], []
+    folder = DATA / "coarse" if which == "coarse" else DATA
+    meshes, missing = [], []
+    for name in REAL:
+        rest, deformed = folder / f"{name}_rest.obj", folder / f"{name}_deformed.obj"
+        if not (rest.exists() and deformed.exists()):
+            missing.append(f"{name} ({rest.parent})")
+            continue
+        m0 = ji.load_mesh(rest)
+        V1, _ = ji.load_mesh_raw(deformed)
+        F = np.asarray(m0.faces, dtype=np.int32)
+        V0 = np.asarray(m0.vertices, dtype=np.float64)
+        meshes.append(Mesh(f"{name}-{len(F)}", V0, np.asarray(V1[:, :2], np.float64), F, False))
+    return meshes, missing
+
+
+# --------------------------------------------------------------------------------------------------
+# rows
+
+
+class Table:
+    def __init__(self) -> None:
+        self.rows: list[dict[str, Any]] = []
+
+    def add(self, mesh: str, case: str, **kw: Any) -> dict[str, Any]:
+        row = {"mesh": mesh, "case": case, **kw}
+        if "ours_s" in row:
+            row["ours_ms"] = 1e3 * row.pop("ours_s")
+        if "base_s" in row:
+            row["base_ms"] = 1e3 * row.pop("base_s")
+        if "ratio" not in row and row.get("ours_ms") and row.get("base_ms"):
+            row["ratio"] = row["ours_ms"] / row["base_ms"]
+        for key in ("mem", "base_mem"):
+            mem = row.pop(key, None)
+            if mem is not None:
+                peak, plus = mem.fmt()
+                if key == "mem":
+                    row["peak_MiB"], row["+MiB"] = peak, plus
+                else:
+                    row["base+MiB"] = plus
+        self.rows.append(row)
+        shown = {k: row[k] for k in ("mesh", "case", "ours_ms", "baseline", "ratio") if k in row}
+        log("   ", {k: (round(v, 4) if isinstance(v, float) else v) for k, v in shown.items()})
+        return row
+
+
+def frame_diff(a: Any, b: Any, diag: float) -> float:
+    return float(np.max(np.abs(np.asarray(a) - np.asarray(b))) / diag)
+
+
+# --------------------------------------------------------------------------------------------------
+# SciPy Local/Global with our stopping rule and gauge
+
+
+def _lumped(P: np.ndarray, F: np.ndarray, n: int) -> np.ndarray:
+    u, v = P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]
+    area = 0.5 * (u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])
+    return np.bincount(F.ravel(), weights=np.repeat(area / 3, 3), minlength=n)
+
+
+def _fix_gauge(X: np.ndarray, ref: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """`jaxinterp._local_global._fix_gauge` in NumPy: weighted mean and rotation to `ref`."""
+    X = X - (w @ X) / np.sum(w)
+    re = np.sum(w * (ref[:, 0] * X[:, 0] + ref[:, 1] * X[:, 1]))
+    im = np.sum(w * (ref[:, 0] * X[:, 1] - ref[:, 1] * X[:, 0]))
+    r = np.hypot(re, im)
+    c, s = re / r, -im / r
+    return np.stack([c * X[:, 0] - s * X[:, 1], s * X[:, 0] + c * X[:, 1]], axis=1)
+
+
+class ScipyARAP:
+    """log blend + LSCM start + Local/Global ARAP + alignment in NumPy/SciPy (prefactored)."""
+
+    def __init__(self, mesh: Mesh):
+        self.mesh = mesh
+        self.sp = bench_lscm.ScipyLSCM(mesh.V0, mesh.V1, np.asarray(mesh.conn.F), mesh.conn)
+        self.F = np.asarray(mesh.conn.F)
+        self.n = mesh.V0.shape[0]
+        self.pin = int(mesh.conn.pins[0])
+
+    def start(self, t: float):
+        P = self.sp.soup(t)
+        A, rhs, area = self.sp.system(t, P)
+        X0 = self.sp.unpack(scipy.sparse.linalg.splu(A).solve(rhs), area)
+        w = _lumped(P, self.F, self.n)
+        ref = X0 - (w @ X0) / np.sum(w)
+        return P, ref, w
+
+    def frame(
+        self, t: float, *, rtol: float = 1e-9, max_steps: int = 1000, n_iter: int | None = None
+    ) -> tuple[np.ndarray, int]:
+        """With `n_iter`: exactly that many iterations; else until `||dx|| <= rtol ||x||`."""
+        P, ref, w = self.start(t)
+        lg = bench_arap.ScipyLocalGlobal(P, self.F, self.n, self.pin)  # factorizes once
+        X = ref
+        steps = n_iter if n_iter is not None else max_steps
+        k = 0
+        for k in range(1, steps + 1):  # noqa: B007 -- k is returned
+            Y = _fix_gauge(lg.iterate(X, 1), ref, w)
+            done = n_iter is None and np.max(np.abs(Y - X)) <= rtol * np.max(np.abs(Y))
+            X = Y
+            if done:
+                break
+        return self.sp.align(X, t), k
+
+
+# --------------------------------------------------------------------------------------------------
+# groups
+
+
+def group_lscm(mesh: Mesh, ts: np.ndarray, table: Table, opts: argparse.Namespace) -> None:
+    import igl
+
+    M, lab = mesh, mesh.label
+    res = M.results
+    # libigl: same mesh size, same two pins, factorizes inside every call.
+    igl_r = baseline(lambda t: igl.lscm(M.V0, M.F64, M.pins, M.V0[M.pins]), ts)
+    res["igl_lscm"] = igl_r
+    sp = bench_lscm.ScipyLSCM(M.V0, M.V1, np.asarray(M.conn.F), M.conn)
+    sp_r = baseline(sp.frame, ts)
+    for name, solver in (("chol", ji.Cholesky()), ("cg", ji.CG(max_steps=opts.cg_max_steps))):
+        case = f"lscm {name}"
+        try:
+            o = ours(
+                lambda s=solver: ji.Interpolator(M.V0, M.V1, M.F, "log", ji.LSCM(solver=s)), ts
+            )
+        except Exception as err:  # noqa: BLE001 -- a failure is a result to report
+            table.add(lab, case, note="ERROR " + error_text(err))
+            continue
+        res[case] = o
+        stats = o["frame"].stats
+        iters = int(stats["cg_steps"])
+        diff = frame_diff(o["frame"].vertices, sp_r["out"], M.diag)
+        default = type(ji.LSCM().solver).__name__
+        note = f"default solver {default}; |ours-scipy|/diag {diff:.1e}"
+        table.add(
+            lab,
+            case,
+            ours_s=o["s"],
+            compile_s=o["compile_s"],
+            iters=iters,
+            mem=o["mem"],
+            baseline="igl.lscm",
+            base_s=igl_r["s"],
+            base_mem=igl_r["mem"],
+            note=note,
+        )
+        table.add(
+            lab,
+            case,
+            ours_s=o["s"],
+            iters=iters,
+            mem=o["mem"],
+            baseline="scipy splu frame",
+            base_s=sp_r["s"],
+            base_mem=sp_r["mem"],
+            note="factor in every frame",
+        )
+
+
+def group_arap(mesh: Mesh, ts: np.ndarray, table: Table, opts: argparse.Namespace) -> None:
+    import igl
+
+    M, lab, res = mesh, mesh.label, mesh.results
+    spa = ScipyARAP(M)
+    lg_default = ji.LocalGlobal()
+    # ours, converged (default options) and at fixed iteration counts
+    runs: dict[str, Any] = {}
+    configs = {"conv": lg_default}
+    configs.update(
+        {
+            f"fixed-{k}": ji.LocalGlobal(max_steps=k, throw=False, accelerate=False, rtol=0.0)
+            for k in FIXED
+        }
+    )
+    for name, lg in configs.items():
+        try:
+            runs[name] = ours(lambda lg=lg: ji.Interpolator(M.V0, M.V1, M.F, "log", lg), ts)
+        except Exception as err:  # noqa: BLE001
+            table.add(lab, f"arap {name}", note="ERROR " + error_text(err))
+    res["arap"] = runs
+
+    # libigl: the precomputation (factorization) once, then arap_solve from the same start.
+    _, ref, _ = spa.start(0.5)
+    X0 = np.ascontiguousarray(ref)
+    b = np.array([spa.pin], dtype=np.int32)
+    with Peak() as igl_pre_mem:
+        igl_pre_s = []
+        for _ in range(max(1, len(ts))):
+            start = time.perf_counter()
+            data = igl.ARAPData()
+            data.energy = igl.ARAP_ENERGY_TYPE_ELEMENTS
+            igl.arap_precomputation(M.V0, M.F64, 2, b, data)
+            igl_pre_s.append(time.perf_counter() - start)
+    igl_pre = statistics.median(igl_pre_s)
+
+    def igl_solve(k: int) -> dict[str, Any]:
+        data.max_iter = k
+        r = baseline(lambda t: igl.arap_solve(X0[b], data, X0), ts)
+        r["s_total"] = r["s"] + igl_pre
+        return r
+
+    igl_k: dict[int, dict[str, Any]] = {}
+    sp_k: dict[int, dict[str, Any]] = {}
+    for name, o in runs.items():
+        stats = o["frame"].stats
+        iters = int(stats["iterations"])
+        case = f"arap {name}"
+        if name == "conv":
+            sp_conv = baseline(lambda t: spa.frame(t, rtol=lg_default.rtol), ts)
+            n_sp = sp_conv["out"][1]
+            diff = frame_diff(o["frame"].vertices, sp_conv["out"][0], M.diag)
+            res["arap_scipy_conv"] = sp_conv
+            table.add(
+                lab,
+                case,
+                ours_s=o["s"],
+                compile_s=o["compile_s"],
+                iters=iters,
+                mem=o["mem"],
+                baseline=f"scipy plain L/G same rule ({n_sp} it)",
+                base_s=sp_conv["s"],
+                base_mem=sp_conv["mem"],
+                note=f"Anderson; rtol {lg_default.rtol:g}; |ours-scipy|/diag {diff:.1e}",
+            )
+            sp_same = baseline(lambda t, n=iters: spa.frame(t, n_iter=n), ts)
+            res["arap_scipy_same"] = sp_same
+            table.add(
+                lab,
+                case,
+                ours_s=o["s"],
+                iters=iters,
+                mem=o["mem"],
+                baseline=f"scipy L/G same iterations ({iters} it)",
+                base_s=sp_same["s"],
+                base_mem=sp_same["mem"],
+                note="scipy not converged at this count",
+            )
+        else:
+            k = int(name.split("-")[1])
+            sp_k[k] = baseline(lambda t, k=k: spa.frame(t, n_iter=k), ts)
+            table.add(
+                lab,
+                case,
+                ours_s=o["s"],
+                compile_s=o["compile_s"],
+                iters=iters,
+                mem=o["mem"],
+                baseline=f"scipy L/G ({k} it)",
+                base_s=sp_k[k]["s"],
+                base_mem=sp_k[k]["mem"],
+            )
+        if iters not in igl_k:
+            igl_k[iters] = igl_solve(iters)
+        r = igl_k[iters]
+        table.add(
+            lab,
+            case,
+            ours_s=o["s"],
+            iters=iters,
+            mem=o["mem"],
+            baseline=f"igl pre+arap_solve ({iters} it)",
+            base_s=r["s_total"],
+            base_mem=r["mem"],
+            note=(
+                f"igl pre {1e3 * igl_pre:.4g} ms (+{igl_pre_mem.plus_mib:.0f} MiB) apart; "
+                f"vs solve only x{o['s'] / r['s']:.3g}"
+            ),
+        )
+        if name == "conv":
+            res["arap_igl_conv"] = r
+    # per-iteration cost: (50 - 10) iterations
+    if all(f"fixed-{k}" in runs for k in FIXED):
+        k0, k1 = FIXED
+        per = (runs[f"fixed-{k1}"]["s"] - runs[f"fixed-{k0}"]["s"]) / (k1 - k0)
+        for k in FIXED:
+            if k not in igl_k:
+                igl_k[k] = igl_solve(k)
+        base = {
+            "scipy L/G per iteration": (sp_k[k1]["s"] - sp_k[k0]["s"]) / (k1 - k0),
+            "igl arap_solve per iteration": (igl_k[k1]["s"] - igl_k[k0]["s"]) / (k1 - k0),
+        }
+        for name, s in base.items():
+            table.add(
+                lab,
+                "arap per iteration",
+                ours_s=per,
+                baseline=name,
+                base_s=s,
+                note=f"(fixed-{k1} - fixed-{k0}) / {k1 - k0}",
+            )
+        res["arap_per_iteration"] = {"ours": per, **base}
+
+
+def group_bff(mesh: Mesh, ts: np.ndarray, table: Table, opts: argparse.Namespace) -> None:
+    import igl
+
+    M, lab, res = mesh, mesh.label, mesh.results
+    try:
+        o = ours(lambda: ji.Interpolator(M.V0, M.V1, M.F, "log", ji.BFF()), ts)
+    except Exception as err:  # noqa: BLE001
+        table.add(lab, "bff", note="ERROR " + error_text(err))
+        return
+    res["bff"] = o
+    igl_r = res.get("igl_lscm") or baseline(
+        lambda t: igl.lscm(M.V0, M.F64, M.pins, M.V0[M.pins]), ts
+    )
+    iters = int(o["frame"].stats["cg_steps"])
+    table.add(
+        lab,
+        "bff",
+        ours_s=o["s"],
+        compile_s=o["compile_s"],
+        iters=iters,
+        mem=o["mem"],
+        baseline="igl.lscm (no BFF baseline)",
+        base_s=igl_r["s"],
+        base_mem=igl_r["mem"],
+    )
+    if "lscm chol" in res:
+        table.add(
+            lab,
+            "bff",
+            ours_s=o["s"],
+            iters=iters,
+            mem=o["mem"],
+            baseline="ours lscm chol",
+            base_s=res["lscm chol"]["s"],
+        )
+
+
+def group_grad(mesh: Mesh, ts: np.ndarray, table: Table, opts: argparse.Namespace) -> None:
+    M, lab, res = mesh, mesh.label, mesh.results
+    W = jnp.asarray(np.random.default_rng(0).standard_normal(M.V0.shape))
+    F = np.asarray(M.F)
+    V0, V1 = jnp.asarray(M.V0), jnp.asarray(M.V1)
+    for name, realize in (("lscm", ji.LSCM()), ("arap", ji.LocalGlobal())):
+
+        def loss(t, V0, V1, realize=realize):
+            return jnp.sum(W * ji.Interpolator(V0, V1, F, "log", realize)(t))
+
+        fwd = jax.jit(loss)
+        grad = jax.jit(jax.grad(loss, argnums=(0, 1, 2)))
+        try:
+            with Peak() as fmem:
+                CACHE.clear()
+                f_first, _ = once(lambda f=fwd: f(strong(0.5), V0, V1))
+                f_s, _ = steady(lambda t, f=fwd: f(strong(t), V0, V1), ts)
+            with Peak() as gmem:
+                CACHE.clear()
+                g_first, _ = once(lambda f=grad: f(strong(0.5), V0, V1))
+                g_s, g = steady(lambda t, f=grad: f(strong(t), V0, V1), ts)
+        except Exception as err:  # noqa: BLE001
+            table.add(lab, f"grad {name}", note="ERROR " + error_text(err))
+            continue
+        finite = all(bool(jnp.all(jnp.isfinite(x))) for x in g)
+        res[f"grad {name}"] = {"s": g_s, "forward_s": f_s, "mem": gmem, "fns": (fwd, grad, V0, V1)}
+        table.add(
+            lab,
+            f"grad {name}",
+            ours_s=g_s,
+            compile_s=max(g_first - g_s, 0.0),
+            mem=gmem,
+            baseline="forward (same jitted loss)",
+            base_s=f_s,
+            base_mem=fmem,
+            note=("d/d(t, V0, V1); " + ("finite" if finite else "NON-FINITE gradient")),
+        )
+
+
+def group_batch(mesh: Mesh, ts: np.ndarray, table: Table, opts: argparse.Namespace) -> None:
+    M, lab, res = mesh, mesh.label, mesh.results
+    if M.faces > opts.batch_max_faces:
+        table.add(lab, "batch", note=f"skipped: > --batch-max-faces {opts.batch_max_faces}")
+        return
+    realizations = {"lscm": ji.LSCM, "arap": ji.LocalGlobal, "lscm-cg": None}
+    for name in opts.batch_realizations:
+        make = realizations[name]
+        realize = make() if make is not None else ji.LSCM(solver=ji.CG(max_steps=opts.cg_max_steps))
+        case = f"batch {name} T={T_BATCH}"
+        try:
+            with Peak() as mem:
+                interp = ji.Interpolator(M.V0, M.V1, M.F, "log", realize)
+                warm = jnp.linspace(0.0, 1.0, T_BATCH)
+                CACHE.clear()
+                b_first, _ = once(lambda f=interp, w=warm: f(w))
+                CACHE.clear()
+                s_first, _ = once(lambda f=interp: f(0.5))
+                b_times, l_times = [], []
+                for k in range(opts.batch_repeats):
+                    # times differ from the warm-up's and between measurements
+                    tb = np.linspace(0.0, 1.0, T_BATCH) * 0.99 + 0.001 * (2 * k + 1)
+                    tl = np.linspace(0.0, 1.0, T_BATCH) * 0.99 + 0.001 * (2 * k + 2)
+                    CACHE.clear()
+                    s, Xb = once(lambda f=interp, tb=tb: f(jnp.asarray(tb)))
+                    b_times.append(s)
+                    CACHE.clear()
+                    s, Xl = once(lambda f=interp, tl=tl: [f(float(t)) for t in tl])
+                    l_times.append(s)
+                # the batched and the looped frames must agree (same times)
+                CACHE.clear()
+                Xc = [interp(float(t)) for t in tb[[0, T_BATCH // 2, -1]]]
+            bt, lt = statistics.median(b_times), statistics.median(l_times)
+            diff = max(
+                frame_diff(Xb[i], Xc[j], M.diag) for j, i in enumerate((0, T_BATCH // 2, -1))
+            )
+        except Exception as err:  # noqa: BLE001
+            table.add(lab, case, note="ERROR " + error_text(err))
+            continue
+        res[case] = {"batch_s": bt, "loop_s": lt}
+        table.add(
+            lab,
+            case,
+            ours_s=bt / T_BATCH,
+            compile_s=max(b_first - bt, 0.0),
+            mem=mem,
+            baseline=f"loop of {T_BATCH} calls",
+            base_s=lt / T_BATCH,
+            note=(
+                f"{T_BATCH / bt:.3g} vs {T_BATCH / lt:.3g} fps; speedup x{lt / bt:.3g}; "
+                f"|batch-loop|/diag {diff:.0e}"
+            ),
+        )
+
+
+def group_kernel(sizes: list[int], table: Table, results: dict[str, Any]) -> None:
+    for n in sizes:
+        J_np = bench_blend.random_jacobians(n)
+        J, t = jnp.asarray(J_np), jnp.asarray(bench_blend.T)
+        with Peak() as mem:
+            compiled, compile_s = compile_jit(ji.blend_jacobians, J, t, blend="log")
+            ours_s = median_time(compiled, J, t, repeats=20)["median_s"]
+        err = float(
+            np.max(np.abs(np.asarray(compiled(J, t)) - bench_blend.numpy_svd(J_np, 0.37, "log")))
+        )
+        base = {
+            "np closed form": median_time(
+                bench_blend.numpy_closed_form, J_np, bench_blend.T, "log", repeats=20
+            )["median_s"],
+            "np.linalg.svd": median_time(
+                bench_blend.numpy_svd, J_np, bench_blend.T, "log", repeats=20
+            )["median_s"],
+        }
+        best = min(base.values())
+        results[f"kernel-{n}"] = {"ours": ours_s, **base}
+        for name, s in base.items():
+            table.add(
+                f"random-{n}",
+                "kernel log",
+                ours_s=ours_s,
+                compile_s=compile_s,
+                mem=mem,
+                baseline=name,
+                base_s=s,
+                note=f"{n / ours_s / 1e6:.3g} Mfaces/s; |ours-svd| {err:.0e}"
+                + ("; best NumPy" if s == best else ""),
+            )
+
+
+def group_profile(mesh: Mesh, table: Table, repeats: int) -> None:
+    """Host factorizations of one frame's matrices: cholespy vs SciPy splu vs libigl."""
+    import igl
+
+    from jaxinterp import _host_solve as hs
+    from jaxinterp._lscm import corner_laplacian
+
+    M, lab, res = mesh, mesh.label, mesh.results
+    interp = ji.Interpolator(M.V0, M.V1, M.F, "log", ji.LSCM())
+    L = corner_laplacian(interp.soup(0.5), M.conn)
+    c = M.conn
+    args = (
+        np.asarray(L.edges),
+        np.asarray(L.weights),
+        c.n_vertices,
+        np.asarray(c.boundary),
+        np.asarray(c.boundary_next),
+        np.asarray(c.boundary_prev),
+        np.asarray(c.pins),
+    )
+    reps = max(3, repeats)
+
+    def med(fn: Callable[[], Any]) -> float:
+        return median_time(fn, repeats=reps, warmup=1)["median_s"]
+
+    igl_lscm = med(lambda: igl.lscm(M.V0, M.F64, M.pins, M.V0[M.pins]))
+
+    def igl_pre():
+        data = igl.ARAPData()
+        data.energy = igl.ARAP_ENERGY_TYPE_ELEMENTS
+        igl.arap_precomputation(M.V0, M.F64, 2, np.array([int(M.pins[0])], np.int32), data)
+
+    igl_arap = med(igl_pre)
+    prof: dict[str, Any] = {}
+    for kind, lscm, igl_name, igl_s in (
+        ("LSCM 2V", True, "igl.lscm (whole call)", igl_lscm),
+        ("Laplacian V", False, "igl.arap_precomputation", igl_arap),
+    ):
+        A = hs._assemble(*args, lscm)
+        b = np.random.default_rng(0).standard_normal(A.shape[0] if lscm else (A.shape[0], 2))
+        chol = med(lambda A=A: hs._Factor(A, "cholespy"))
+        splu = med(lambda A=A: hs._Factor(A, "scipy"))
+        fc, fs = hs._Factor(A, "cholespy"), hs._Factor(A, "scipy")
+        chol_solve = med(lambda fc=fc, b=b: fc.solve(b))
+        splu_solve = med(lambda fs=fs, b=b: fs.solve(b))
+        prof[kind] = {"cholespy": chol, "splu": splu, "igl": igl_s, "n": A.shape[0], "nnz": A.nnz}
+        note = f"n {A.shape[0]}, nnz {A.nnz}"
+        table.add(
+            lab,
+            f"profile factor {kind}",
+            ours_s=chol,
+            baseline="scipy splu",
+            base_s=splu,
+            note="cholespy; " + note,
+        )
+        table.add(
+            lab,
+            f"profile factor {kind}",
+            ours_s=chol,
+            baseline=igl_name,
+            base_s=igl_s,
+            note="cholespy",
+        )
+        table.add(
+            lab,
+            f"profile solve {kind}",
+            ours_s=chol_solve,
+            baseline="scipy splu solve",
+            base_s=splu_solve,
+            note="cholespy, 1 rhs" if lscm else "cholespy, 2 rhs",
+        )
+    res["profile"] = prof
+
+
+class HostProbe:
+    """Counts and times the host side of the default solver (`jaxinterp._host_solve`) while
+    active: calls of the callback, matrix assembly, factorizations (cholespy) and the rest
+    (hashing, cache look-up, back-substitution, copies). Patches module globals; restores them."""
+
+    def __enter__(self) -> HostProbe:
+        from jaxinterp import _host_solve as hs
+
+        self.hs = hs
+        self.calls = self.factors = 0
+        self.host_s = self.assemble_s = self.factor_s = 0.0
+        self._host, self._assemble, self._init = hs._host, hs._assemble, hs._Factor.__init__
+        probe = self
+
+        def host(*a, **k):
+            start = time.perf_counter()
+            try:
+                return probe._host(*a, **k)
+            finally:
+                probe.calls += 1
+                probe.host_s += time.perf_counter() - start
+
+        def assemble(*a, **k):
+            start = time.perf_counter()
+            try:
+                return probe._assemble(*a, **k)
+            finally:
+                probe.assemble_s += time.perf_counter() - start
+
+        def init(self_, *a, **k):
+            start = time.perf_counter()
+            try:
+                return probe._init(self_, *a, **k)
+            finally:
+                probe.factors += 1
+                probe.factor_s += time.perf_counter() - start
+
+        hs._host, hs._assemble, hs._Factor.__init__ = host, assemble, init
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        hs = self.hs
+        hs._host, hs._assemble, hs._Factor.__init__ = self._host, self._assemble, self._init
+
+    @property
+    def other_s(self) -> float:
+        return self.host_s - self.assemble_s - self.factor_s
+
+
+def probe_call(fn: Callable[[], Any], repeats: int) -> tuple[float, HostProbe]:
+    """Median seconds of `fn()` (cache cleared first) and the host probe of the last call."""
+    times = []
+    for _ in range(repeats):
+        CACHE.clear()
+        with HostProbe() as pr:
+            start = time.perf_counter()
+            block(fn())
+            times.append(time.perf_counter() - start)
+    return statistics.median(times), pr
+
+
+def group_host_profile(mesh: Mesh, table: Table, repeats: int) -> None:
+    """Where a frame's and a gradient's time goes: the host solver's share, per part."""
+    lab, res = mesh.label, mesh.results
+    items = []
+    if "lscm chol" in res:
+        items.append(("lscm chol frame", lambda: res["lscm chol"]["interp"].solve(0.45), None))
+    if "conv" in res.get("arap", {}):
+        interp = res["arap"]["conv"]["interp"]
+        its = int(interp.solve(0.45).stats["iterations"])
+        items.append(("arap conv frame", lambda: interp.solve(0.45), its))
+    for name in ("lscm", "arap"):
+        g = res.get(f"grad {name}")
+        if g:
+            fwd, grad, V0, V1 = g["fns"]
+            for case, f in ((f"grad {name} fwd", fwd), (f"grad {name}", grad)):
+                items.append((case, lambda f=f, a=(V0, V1): f(strong(0.45), *a), None))
+    calls: dict[str, int] = {}
+    for case, fn, its in items:
+        total, pr = probe_call(fn, max(2, repeats))
+        calls[case] = pr.calls
+        note = (
+            f"{pr.calls} host calls, {pr.factors} factorizations {1e3 * pr.factor_s:.4g} ms, "
+            f"assembly {1e3 * pr.assemble_s:.3g} ms, rest {1e3 * pr.other_s:.3g} ms; "
+            f"outside host {1e3 * (total - pr.host_s):.4g} ms"
+        )
+        if its:
+            note += f" ({1e3 * (total - pr.host_s) / its:.3g} ms/it over {its} it)"
+        if case in ("grad lscm", "grad arap") and f"{case} fwd" in calls:
+            note += f"; backward host solves {pr.calls - calls[f'{case} fwd']}"
+        table.add(
+            lab,
+            f"profile host {case}",
+            ours_s=pr.host_s,
+            baseline="whole call",
+            base_s=total,
+            note=note,
+        )
+        res[f"host {case}"] = {
+            "total_s": total,
+            "host_s": pr.host_s,
+            "factor_s": pr.factor_s,
+            "factors": pr.factors,
+            "calls": pr.calls,
+        }
+
+
+# --------------------------------------------------------------------------------------------------
+# sharding over forced host devices (a subprocess: XLA_FLAGS must be set before JAX starts)
+
+
+def devices_worker(n_faces: int, n_devices: int) -> None:
+    mesh = generated_mesh(n_faces)
+    interp = ji.Interpolator(mesh.V0, mesh.V1, mesh.F, "log", ji.LSCM())
+    ts = jnp.asarray(np.linspace(0.0, 1.0, T_BATCH) * 0.99 + 0.0005)
+    CACHE.clear()
+    once(lambda: interp(jnp.linspace(0.0, 1.0, T_BATCH)))
+    CACHE.clear()
+    one_s, X1 = once(lambda: interp(ts))
+    CACHE.clear()
+    once(lambda: interp(jnp.linspace(0.0, 1.0, T_BATCH), devices="all"))
+    CACHE.clear()
+    many_s, X2 = once(lambda: interp(ts, devices="all"))
+    out = {
+        "devices": [str(d) for d in jax.devices()],
+        "faces": mesh.faces,
+        "label": mesh.label,
+        "one_s": one_s,
+        "many_s": many_s,
+        "max_abs_diff": float(np.max(np.abs(np.asarray(X1) - np.asarray(X2)))),
+        "diag": mesh.diag,
+        "sharding": str(getattr(X2, "sharding", "")),
+    }
+    print("RESULT " + json.dumps(out), flush=True)
+
+
+def run_devices(n_devices: int, n_faces: int, table: Table, results: dict[str, Any]) -> None:
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = (
+        env.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={n_devices}"
+    ).strip()
+    cmd = [sys.executable, str(pathlib.Path(__file__).resolve()), "--_devices-worker"]
+    cmd += [str(n_devices), "--sizes", str(n_faces)]
+    log(f"--- sharded batch: {' '.join(cmd[1:])}")
+    start = time.perf_counter()
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1800)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+    case = f"batch lscm T={T_BATCH} {n_devices}dev"
+    if proc.returncode != 0 or not lines:
+        tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
+        table.add(f"blob-~{n_faces}", case, note="ERROR " + " | ".join(tail)[:160])
+        results["devices"] = {"ok": False, "error": proc.stderr[-2000:]}
+        return
+    r = json.loads(lines[-1][len("RESULT ") :])
+    rel = r["max_abs_diff"] / r["diag"]
+    ok = len(r["devices"]) == n_devices and rel <= 1e-12
+    results["devices"] = {**r, "ok": ok, "wall_s": time.perf_counter() - start}
+    table.add(
+        r["label"],
+        case,
+        ours_s=r["many_s"] / T_BATCH,
+        baseline="1 device batched (same subprocess)",
+        base_s=r["one_s"] / T_BATCH,
+        goal="equal " + ("PASS" if ok else "FAIL"),
+        note=f"{len(r['devices'])} devices; max|diff|/diag {rel:.1e}",
+    )
+
+
+# --------------------------------------------------------------------------------------------------
+# goals
+
+
+def goals(meshes: list[Mesh], results: dict[str, Any], opts: argparse.Namespace) -> list[dict]:
+    gen = [m for m in meshes if m.generated]
+    out: list[dict] = []
+
+    def add(goal: str, text: str, status: str, detail: str) -> None:
+        out.append({"goal": goal, "text": text, "status": status, "detail": detail})
+
+    # (a) LG-ARAP converged at ~10k faces
+    near = [m for m in gen if 5_000 <= m.faces <= 20_000]
+    text = "arap conv @10k <= scipy pipeline (same stopping rule) and < igl (same iterations)"
+    m = min(near, key=lambda m: abs(m.faces - 10_000)) if near else None
+    if m is None or "arap" not in m.results or "conv" not in m.results["arap"]:
+        add("a", text, "NOT RUN", "no ~10k-face arap run")
+    else:
+        o = m.results["arap"]["conv"]["s"]
+        sp = m.results["arap_scipy_conv"]
+        ig = m.results["arap_igl_conv"]
+        it = int(m.results["arap"]["conv"]["frame"].stats["iterations"])
+        ok1, ok2 = o <= sp["s"], o < ig["s_total"]
+        add(
+            "a",
+            text,
+            "PASS" if ok1 and ok2 else "FAIL",
+            f"{m.label}: ours {1e3 * o:.4g} ms ({it} it, Anderson) vs scipy "
+            f"{1e3 * sp['s']:.4g} ms ({sp['out'][1]} plain it, same rule): x{o / sp['s']:.3g} "
+            f"[{'PASS' if ok1 else 'FAIL'}]; vs igl pre+solve({it} it) "
+            f"{1e3 * ig['s_total']:.4g} ms: x{o / ig['s_total']:.3g} [{'PASS' if ok2 else 'FAIL'}]",
+        )
+
+    def per_size(goal: str, text: str, items: list[tuple[str, float, bool]]) -> None:
+        if not items:
+            add(goal, text, "NOT RUN", "")
+            return
+        status = "PASS" if all(ok for _, _, ok in items) else "FAIL"
+        detail = "; ".join(f"{lab}: {val} [{'PASS' if ok else 'FAIL'}]" for lab, val, ok in items)
+        add(goal, text, status, detail)
+
+    # (b) LSCM vs igl.lscm
+    items = []
+    for m in gen:
+        if "lscm chol" in m.results:
+            r = m.results["lscm chol"]["s"] / m.results["igl_lscm"]["s"]
+            items.append(
+                (
+                    m.label,
+                    f"{1e3 * m.results['lscm chol']['s']:.4g} vs "
+                    f"{1e3 * m.results['igl_lscm']['s']:.4g} ms x{r:.3g}",
+                    r < 1,
+                )
+            )
+    per_size("b", "lscm chol faster than igl.lscm", items)
+
+    # (c) batched throughput
+    items = []
+    for m in gen:
+        for key, v in m.results.items():
+            if key.startswith("batch "):
+                sp = v["loop_s"] / v["batch_s"]
+                items.append((f"{m.label} {key}", f"x{sp:.3g}", sp >= 2))
+    per_size("c", f"T={T_BATCH} batched >= 2x the loop's throughput", items)
+
+    # (d) kernel
+    items = []
+    for key, v in results.items():
+        if key.startswith("kernel-"):
+            best = min(v["np closed form"], v["np.linalg.svd"])
+            items.append((key, f"x{v['ours'] / best:.3g} of best NumPy", v["ours"] / best <= 2))
+    per_size("d", "blending kernel within 2x of the best NumPy kernel", items)
+
+    # (e) gradient through LG-ARAP
+    items = []
+    for m in gen:
+        g = m.results.get("grad arap")
+        if g:
+            r = g["s"] / g["forward_s"]
+            items.append(
+                (m.label, f"{1e3 * g['s']:.4g} vs {1e3 * g['forward_s']:.4g} ms x{r:.3g}", r <= 3)
+            )
+    per_size("e", "grad through log + LG-ARAP <= 3x forward", items)
+
+    # (f) 100k end to end within memory
+    big = [m for m in gen if m.faces >= 50_000]
+    budget = opts.memory_budget_gib
+    text = f"100k faces end to end (lscm, arap, bff), peak RSS <= {budget:.3g} GiB"
+    if not big:
+        add("f", text, "NOT RUN", "no >= 50k-face mesh in --sizes")
+    else:
+        for m in big:
+            keys = [k for k in ("lscm chol", "bff") if k in m.results]
+            done = {k: m.results[k] for k in keys}
+            if "arap" in m.results and "conv" in m.results["arap"]:
+                done["arap conv"] = m.results["arap"]["conv"]
+            wanted = {"lscm chol", "arap conv", "bff"}
+            peaks = {k: v["mem"].peak_mib for k, v in done.items()}
+            peak = max(peaks.values(), default=0.0)
+            ok = wanted <= set(done) and peak / 1024 <= budget
+            missing = sorted(wanted - set(done))
+            add(
+                "f",
+                text,
+                "PASS" if ok else "FAIL",
+                f"{m.label}: "
+                + ", ".join(
+                    f"{k} {1e3 * v['s']:.4g} ms peak {peaks[k]:.0f} MiB (+{v['mem'].plus_mib:.0f})"
+                    for k, v in done.items()
+                )
+                + (f"; missing/failed: {missing}" if missing else ""),
+            )
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1_000, 10_000, 100_000])
+    parser.add_argument("--quick", action="store_true", help="1k and 10k, 3 repeats (< 3 min)")
+    parser.add_argument("--json", type=pathlib.Path, default=None)
+    parser.add_argument("--only", type=str, default=",".join(GROUPS), help=",".join(GROUPS))
+    parser.add_argument("--devices", type=int, default=0, help="re-run the batch sharded on N")
+    parser.add_argument("--devices-faces", type=int, default=10_000)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats-large", type=int, default=2, help="repeats at >= 50k faces")
+    parser.add_argument("--batch-repeats", type=int, default=None)
+    parser.add_argument("--batch-max-faces", type=int, default=20_000)
+    parser.add_argument(
+        "--batch-realizations", type=str, default=None, help="lscm,arap,lscm-cg (default full)"
+    )
+    parser.add_argument("--real", choices=("full", "coarse", "none"), default=None)
+    parser.add_argument("--kernel-sizes", type=int, nargs="+", default=[10_000, 100_000])
+    parser.add_argument("--cg-max-steps", type=int, default=100_000)
+    parser.add_argument("--memory-budget-gib", type=float, default=None)
+    parser.add_argument("--_devices-worker", type=int, default=0, help=argparse.SUPPRESS)
+    opts = parser.parse_args(argv)
+
+    if opts._devices_worker:
+        devices_worker(opts.sizes[0], opts._devices_worker)
+        return 0
+
+    only = {g.strip() for g in opts.only.split(",") if g.strip()}
+    unknown = only - set(GROUPS)
+    if unknown:
+        parser.error(f"--only: unknown groups {sorted(unknown)}; choose from {GROUPS}")
+    sizes = opts.sizes
+    if opts.quick:
+        sizes = [s for s in sizes if s <= 10_000] or [1_000, 10_000]
+        opts.repeats = min(opts.repeats, 3)
+        opts.kernel_sizes = opts.kernel_sizes
+    opts.batch_repeats = opts.batch_repeats or (1 if opts.quick else 2)
+    opts.batch_realizations = (
+        opts.batch_realizations or ("lscm" if opts.quick else "lscm,arap")
+    ).split(",")
+    real = opts.real or ("none" if opts.quick else "full")
+    if opts.memory_budget_gib is None:
+        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+        opts.memory_budget_gib = total / 2**30 / 2
+    out_path = opts.json or HERE / "results" / ("run_quick.json" if opts.quick else "run.json")
+
+    t_start = time.perf_counter()
+    load0 = os.getloadavg()
+    header = (
+        f"jaxinterp benchmarks/run.py: JAX {jax.__version__} {jax.default_backend()} "
+        f"({jax.devices()[0]}), {os.cpu_count()} CPUs, load {load0[0]:.2f}; float64; "
+        f"sizes {sizes}; repeats {opts.repeats} (>=50k: {opts.repeats_large}); "
+        f"groups {','.join(g for g in GROUPS if g in only)}"
+    )
+    log(header)
+    table = Table()
+    results: dict[str, Any] = {}
+    meshes: list[Mesh] = []
+    for n in sizes:
+        start = time.perf_counter()
+        meshes.append(generated_mesh(n))
+        log(f"mesh {meshes[-1].label}: {time.perf_counter() - start:.2f} s")
+    reals, missing = real_meshes(real)
+    skipped = []
+    if real == "none":
+        skipped.append("real pairs skipped (--quick or --real none)")
+    for name in missing:
+        skipped.append(f"real pair {name} not found: skipped")
+    meshes += reals
+
+    for mesh in meshes:
+        reps = opts.repeats if mesh.faces < 50_000 else opts.repeats_large
+        ts = np.linspace(0.4, 0.6, reps) if reps > 1 else np.array([0.45])
+        log(f"--- {mesh.label}: {mesh.V0.shape[0]} vertices, {mesh.faces} faces, {reps} repeats")
+        groups = [("lscm", group_lscm), ("arap", group_arap), ("bff", group_bff)]
+        if mesh.generated:
+            groups += [("grad", group_grad), ("batch", group_batch)]
+        for name, fn in groups:
+            if name not in only:
+                continue
+            start = time.perf_counter()
+            try:
+                fn(mesh, ts, table, opts)
+            except Exception as err:  # noqa: BLE001 -- keep the table going
+                traceback.print_exc()
+                table.add(mesh.label, name, note="ERROR " + error_text(err))
+            log(f"  {name}: {time.perf_counter() - start:.1f} s")
+        if "profile" in only and mesh.generated:
+            start = time.perf_counter()
+            try:
+                group_profile(mesh, table, reps)
+                group_host_profile(mesh, table, reps)
+            except Exception as err:  # noqa: BLE001
+                traceback.print_exc()
+                table.add(mesh.label, "profile", note="ERROR " + error_text(err))
+            log(f"  profile: {time.perf_counter() - start:.1f} s")
+        CACHE.clear()
+        gc.collect()
+    if "kernel" in only:
+        start = time.perf_counter()
+        group_kernel(opts.kernel_sizes, table, results)
+        log(f"  kernel: {time.perf_counter() - start:.1f} s")
+    if opts.devices > 1:
+        faces = opts.devices_faces if opts.devices_faces else min(sizes)
+        run_devices(opts.devices, faces, table, results)
+
+    goal_rows = goals(meshes, results, opts)
+    _mark_goals(table.rows, meshes, goal_rows)
+    elapsed = time.perf_counter() - t_start
+    load1 = os.getloadavg()
+
+    print(header)
+    print(
+        "ratio = ours / baseline (< 1: ours faster); times are medians in ms, compile apart; "
+        "+MiB: RSS high-water above the case's start (peak_MiB: absolute)"
+    )
+    for line in skipped:
+        print(line)
+    text = print_table(table.rows, COLUMNS)
+    print("\nGoals (issue 'Speed and scale'):")
+    for g in goal_rows:
+        print(f"  ({g['goal']}) {g['status']:7s} {g['text']}")
+        if g["detail"]:
+            print(f"      {g['detail']}")
+    print(
+        f"\ntotal {elapsed:.0f} s; load average {load0[0]:.2f} at start, {load1[0]:.2f} at end "
+        f"({os.cpu_count()} CPUs, shared)"
+    )
+    payload = {
+        "benchmark": "speed_and_scale",
+        "argv": sys.argv[1:] if argv is None else argv,
+        "sizes": sizes,
+        "repeats": opts.repeats,
+        "repeats_large": opts.repeats_large,
+        "memory_method": "VmHWM after /proc/self/clear_refs=5 per case (getrusage fallback)",
+        "rows": table.rows,
+        "goals": goal_rows,
+        "skipped": skipped,
+        "elapsed_s": elapsed,
+        "loadavg": [load0, load1],
+        "table": text,
+    }
+    path = write_json(out_path, payload)
+    print(f"wrote {path}")
+    return 0
+
+
+def _mark_goals(rows: list[dict], meshes: list[Mesh], goal_rows: list[dict]) -> None:
+    """Marks the rows each goal is judged on with the goal's letter and that row's verdict."""
+    near = [m for m in meshes if m.generated and 5_000 <= m.faces <= 20_000]
+    m10 = min(near, key=lambda m: abs(m.faces - 10_000)).label if near else None
+    big = {m.label for m in meshes if m.generated and m.faces >= 50_000}
+    f_status = next((g["status"] for g in goal_rows if g["goal"] == "f"), "")
+    f_rows = {
+        ("lscm chol", "igl.lscm"),
+        ("arap conv", "scipy plain L/G same rule"),
+        ("bff", "igl.lscm"),
+    }
+    for row in rows:
+        case, base, ratio = row["case"], str(row.get("baseline", "")), row.get("ratio")
+        generated = row["mesh"].startswith("blob-")
+        marks = []
+        if ratio is not None:
+            if (
+                row["mesh"] == m10
+                and case == "arap conv"
+                and ("same rule" in base or "igl" in base)
+            ):
+                ok = ratio <= 1 if "same rule" in base else ratio < 1
+                marks.append(f"(a) {'PASS' if ok else 'FAIL'}")
+            elif generated and case == "lscm chol" and base == "igl.lscm":
+                marks.append(f"(b) {'PASS' if ratio < 1 else 'FAIL'}")
+            elif generated and case.startswith("batch ") and "dev" not in case:
+                marks.append(f"(c) {'PASS' if ratio <= 0.5 else 'FAIL'}")
+            elif case == "kernel log" and "best NumPy" in str(row.get("note", "")):
+                marks.append(f"(d) {'PASS' if ratio <= 2 else 'FAIL'}")
+            elif generated and case == "grad arap":
+                marks.append(f"(e) {'PASS' if ratio <= 3 else 'FAIL'}")
+        if row["mesh"] in big and (case, base.split(" (")[0]) in f_rows:
+            marks.append(f"(f) {f_status}")
+        if marks:
+            row["goal"] = " ".join(marks)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,206 @@
+r"""A rough model of the memory an interpolation needs, and a check against the free memory.
+
+`estimate_memory(n_vertices, n_faces, realize, n_frames)` predicts the growth of the process's
+peak resident memory (RSS) caused by building an `Interpolator` and solving `n_frames` frames
+with it on the CPU with the default solver (the host sparse Cholesky), *on top of* what the
+process already holds (Python, JAX and jaxinterp imported: about 200 MB). It is
+
+    A + n * (B + C * (batch - 1)) + n * D * (min(n_frames, cap) - 1),     n = max(F, 2 V),
+
+with, per realization (bytes; measured peak RSS at 10k, 30k and 100k faces, single frames,
+batches of 4 and 8 frames, and 12 frames solved one after another, see `CALIBRATION`):
+
+- `A`: the fixed cost (compiled code, XLA buffers): 160-270 MB;
+- `B`: the per-face cost of one frame (the mesh arrays, the soup, the sparse matrix and its
+  factorizations): 1.4-5.2 kB per face;
+- `C`: the per-face cost of every further frame solved in the same batched (`vmap`) call;
+- `D`: the per-face size of the sparse Cholesky factors of one frame. The host solver caches
+  factorizations (`jaxinterp.Cholesky(cache_size=256)`), so each frame solved adds its factors
+  until the cache is full, *across calls*: a 256-frame run of LSCM at 100k faces keeps about
+  13 GB of factors unless `Cholesky(cache_size=...)` is made small (the factors of one frame are
+  reused within the frame, by Local/Global's iterations and by the backward pass of `grad`).
+  `cap` is the number of frames whose factors fit the cache (`cache_size` divided by the
+  factorizations per frame: 1 for LSCM and BFF, 2 for ARAP/AEAP, about 10 for CETM's Newton
+  steps; Baxter's matrix is the same for every frame, so `D = 0`).
+
+The model is rough: it reproduces its calibration points within 20% (`tests/test_memory.py`;
+they are also the data it was fitted to), it depends on the mesh's shape only through its size,
+and with the `CG` solver (accelerators) there is no factor cache (`D = 0`) while the working
+memory of CG differs. Use it to refuse a run that cannot fit (`check_memory`), not to plan one to
+the megabyte.
+
+Measured peak RSS of a whole process (Python + JAX + jaxinterp, float64, CPU, figure outline
+meshes, Tutte target, t = 0.5): LSCM 10k faces 0.37 GB, 100k faces 0.56 GB; ARAP 10k 0.48 GB,
+100k 0.73 GB; BFF 100k 0.54 GB; Baxter 100k 0.55 GB; CETM 100k 0.93 GB; LSCM 100k with 8 frames
+in one call 1.15 GB.
+"""
+
+import dataclasses
+import os
+
+__all__ = ["CALIBRATION", "InsufficientMemoryError", "check_memory", "estimate_memory"]
+
+_KB = 1024
+_MB = 1024**2
+
+
+@dataclasses.dataclass(frozen=True)
+class _Model:
+    fixed: float  # A, bytes
+    per_face: float  # B, bytes per face, one frame
+    per_batched_frame: float  # C, bytes per face per further frame in one call
+    factors: float  # D, bytes per face of one frame's cached factorizations
+    factorizations_per_frame: int
+
+
+# Fitted to CALIBRATION (rounded up a little).
+_MODELS = {
+    "lscm": _Model(165e6, 2060, 300, 550, 1),
+    "arap": _Model(265e6, 2780, 640, 845, 2),
+    "aeap": _Model(265e6, 2780, 640, 845, 2),
+    "baxter": _Model(185e6, 1725, 300, 0, 1),
+    "bff": _Model(210e6, 1400, 300, 260, 1),
+    "cetm": _Model(225e6, 5175, 1000, 2600, 10),
+}
+
+#: The measurements the model is fitted to: `(realize, n_vertices, n_faces, n_frames, batch,
+#: growth of the peak RSS in bytes)`. `n_frames > batch` means frames solved one call after
+#: another (`batch` frames per call) with the same interpolator.
+CALIBRATION: tuple[tuple[str, int, int, int, int, int], ...] = (
+    ("lscm", 5255, 10084, 1, 1, 180044 * _KB),
+    ("lscm", 15365, 29993, 1, 1, 213876 * _KB),
+    ("lscm", 51117, 100890, 1, 1, 362632 * _KB),
+    ("lscm", 5255, 10084, 8, 8, 245528 * _KB),
+    ("lscm", 51117, 100890, 4, 4, 610280 * _KB),
+    ("lscm", 51117, 100890, 8, 8, 949268 * _KB),
+    ("lscm", 51117, 100890, 12, 1, (1129 - 196) * _MB),
+    ("arap", 5255, 10084, 1, 1, 285596 * _KB),
+    ("arap", 15365, 29993, 1, 1, 293924 * _KB),
+    ("arap", 51117, 100890, 1, 1, 531860 * _KB),
+    ("arap", 5255, 10084, 8, 8, 396420 * _KB),
+    ("arap", 51117, 100890, 4, 4, 969696 * _KB),
+    ("arap", 51117, 100890, 5, 1, (1011 - 196) * _MB),
+    ("baxter", 5255, 10084, 1, 1, 197548 * _KB),
+    ("baxter", 51117, 100890, 1, 1, 350388 * _KB),
+    ("baxter", 51117, 100890, 5, 1, (548 - 196) * _MB),
+    ("bff", 5255, 10084, 1, 1, 216512 * _KB),
+    ("bff", 51117, 100890, 1, 1, 340588 * _KB),
+    ("bff", 51117, 100890, 4, 1, (632 - 196) * _MB),
+    ("cetm", 5255, 10084, 1, 1, 270360 * _KB),
+    ("cetm", 51117, 100890, 1, 1, 729056 * _KB),
+    ("cetm", 51117, 100890, 4, 1, (1477 - 196) * _MB),
+)
+
+
+class InsufficientMemoryError(ValueError, MemoryError):
+    """An interpolation would need more memory than is available (both a `ValueError` and a
+    `MemoryError`). Attributes `needed` and `available`, in bytes."""
+
+    def __init__(self, message: str, *, needed: int, available: int):
+        super().__init__(message)
+        self.needed = needed
+        self.available = available
+
+
+def _model_and_cache(realize) -> tuple[str, _Model, int | None]:
+    """The model of `realize` (a name or a realization object) and its factor cache size
+    (`None` when the solver caches no factorizations)."""
+    if isinstance(realize, str):
+        if realize not in _MODELS:
+            raise ValueError(f"realize must be one of {tuple(_MODELS)}, got {realize!r}")
+        return realize, _MODELS[realize], 256
+    from ._baxter import Baxter
+    from ._bff import BFF
+    from ._cetm import CETM
+    from ._linear_solve import Cholesky
+    from ._local_global import LocalGlobal
+    from ._lscm import LSCM
+
+    kinds = {LSCM: "lscm", Baxter: "baxter", BFF: "bff", CETM: "cetm"}
+    name = realize.mode if isinstance(realize, LocalGlobal) else kinds.get(type(realize))
+    if name is None:
+        raise ValueError(f"no memory model for the realization {type(realize).__name__}")
+    solvers = [getattr(realize, a, None) for a in ("solver", "newton_solver")]
+    caches = [s.cache_size for s in solvers if isinstance(s, Cholesky)]
+    return name, _MODELS[name], (max(caches) if caches else None)
+
+
+def estimate_memory(
+    n_vertices: int,
+    n_faces: int,
+    realize="lscm",
+    n_frames: int = 1,
+    *,
+    batch: int | None = None,
+) -> int:
+    """A rough estimate, in bytes, of the memory an interpolation adds to the process's peak.
+
+    See the module docstring for the model and its calibration.
+
+    **Arguments:**
+
+    - `n_vertices`, `n_faces`: the mesh's size.
+    - `realize`: `"lscm"`, `"arap"`, `"aeap"`, `"baxter"`, `"bff"`, `"cetm"` or a realization
+      object (its `Cholesky(cache_size=...)` is taken into account; a `CG` solver keeps no
+      factors).
+    - `n_frames`: how many frames the interpolator solves in all (their factorizations stay
+      cached).
+    - `batch`: frames per call (one `vmap`-ed computation); default `n_frames` (all at once).
+
+    **Returns:** the estimate in bytes (an `int`).
+    """
+    n_vertices, n_faces, n_frames = int(n_vertices), int(n_faces), int(n_frames)
+    if n_vertices < 3 or n_faces < 1:
+        raise ValueError(f"a mesh has at least 3 vertices and 1 face, got {n_vertices}, {n_faces}")
+    if n_frames < 1:
+        raise ValueError(f"n_frames must be at least 1, got {n_frames}")
+    batch = n_frames if batch is None else min(int(batch), n_frames)
+    if batch < 1:
+        raise ValueError(f"batch must be at least 1, got {batch}")
+    _, m, cache = _model_and_cache(realize)
+    n = max(n_faces, 2 * n_vertices)
+    if cache is None:
+        cached_frames, factors = 1, 0.0  # CG: no factorizations kept
+    else:
+        cap = max(1, cache // m.factorizations_per_frame)
+        cached_frames, factors = min(n_frames, cap), m.factors
+    total = m.fixed + n * (m.per_face + m.per_batched_frame * (batch - 1))
+    total += n * factors * (cached_frames - 1)
+    return int(total)
+
+
+def available_memory() -> int:
+    """The physical memory available now, in bytes: `SC_AVPHYS_PAGES * SC_PAGE_SIZE`.
+
+    On Linux this counts free pages only, not the page cache the kernel could reclaim, so it can
+    be smaller than `MemAvailable` in `/proc/meminfo` after heavy file I/O.
+    """
+    return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+
+
+def _gb(x: float) -> str:
+    return f"{x / 1e9:.3g} GB"
+
+
+def check_memory(estimate: int, available: int | None = None, *, what: str = "") -> None:
+    """Raise `InsufficientMemoryError` (a `ValueError` and a `MemoryError`) when `estimate`
+    bytes (from `estimate_memory`) exceed the `available` memory (default `available_memory()`).
+
+    **Arguments:**
+
+    - `estimate`: the bytes needed.
+    - `available`: the bytes available; `None` asks the operating system.
+    - `what`: how the message names the job, e.g. `"LSCM of 100000 faces, 16 frames"`.
+    """
+    estimate = int(estimate)
+    available = available_memory() if available is None else int(available)
+    if estimate > available:
+        job = f"the interpolation ({what})" if what else "the interpolation"
+        raise InsufficientMemoryError(
+            f"{job} needs about {_gb(estimate)} of memory, more than the {_gb(available)}"
+            " available: solve fewer frames per call (a smaller batch), cache fewer"
+            " factorizations (solver=jaxinterp.Cholesky(cache_size=1)), or use a coarser mesh"
+            " (estimate from jaxinterp._memory.estimate_memory, a rough model)",
+            needed=estimate,
+            available=available,
+        )

@@ -1,0 +1,144 @@
+"""The memory model (`jaxinterp._memory`): estimates, the check against the available memory, and
+(opt-in, `JAXINTERP_SCALE_TEST=1`) a 100k-face interpolation whose peak RSS is measured."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+import jaxinterp as ji
+from jaxinterp._memory import (
+    CALIBRATION,
+    InsufficientMemoryError,
+    available_memory,
+    check_memory,
+    estimate_memory,
+)
+
+REALIZATIONS = ("lscm", "arap", "aeap", "baxter", "bff", "cetm")
+
+
+@pytest.mark.parametrize("case", CALIBRATION, ids=lambda c: f"{c[0]}-{c[2]}-{c[3]}x{c[4]}")
+def test_reproduces_its_calibration(case):
+    realize, n_vertices, n_faces, n_frames, batch, measured = case
+    estimate = estimate_memory(n_vertices, n_faces, realize, n_frames, batch=batch)
+    assert 0.8 * measured <= estimate <= 1.2 * measured
+
+
+@pytest.mark.parametrize("realize", REALIZATIONS)
+def test_grows_with_the_mesh_and_the_frames(realize):
+    small = estimate_memory(5_000, 10_000, realize)
+    big = estimate_memory(50_000, 100_000, realize)
+    assert 100e6 < small < big < 2e9
+    assert estimate_memory(50_000, 100_000, realize, 8) > big  # batched frames cost more
+    # frames solved one call after another keep their factorizations in the host cache
+    assert estimate_memory(50_000, 100_000, realize, 8, batch=1) >= big
+    assert estimate_memory(50_000, 100_000, realize, 8, batch=1) <= estimate_memory(
+        50_000, 100_000, realize, 8
+    )
+
+
+def test_the_factor_cache_dominates_long_runs():
+    # 256 frames of LSCM at 100k faces, one at a time: the cache keeps every frame's factors.
+    long_run = estimate_memory(51_117, 100_890, "lscm", 256, batch=1)
+    assert long_run > 10e9
+    one_factor = ji.LSCM(solver=ji.Cholesky(cache_size=1))
+    assert estimate_memory(51_117, 100_890, one_factor, 256, batch=1) < 0.5e9
+    # CG keeps no factorizations
+    cg = ji.LSCM(solver=ji.CG())
+    assert estimate_memory(51_117, 100_890, cg, 256, batch=1) == estimate_memory(
+        51_117, 100_890, cg, 1
+    )
+    # a realization object is modelled like its name
+    assert estimate_memory(100, 150, ji.LocalGlobal(mode="aeap")) == estimate_memory(
+        100, 150, "aeap"
+    )
+
+
+def test_check_memory_refuses_what_does_not_fit():
+    needed = estimate_memory(51_117, 100_890, "lscm", 16)
+    check_memory(needed, available=needed + 1)  # fits: no error
+    with pytest.raises(InsufficientMemoryError) as info:
+        check_memory(needed, available=10**8, what="LSCM of 100890 faces, 16 frames")
+    err = info.value
+    assert isinstance(err, ValueError) and isinstance(err, MemoryError)
+    assert err.needed == needed and err.available == 10**8
+    message = str(err)
+    assert "(LSCM of 100890 faces, 16 frames)" in message
+    assert f"needs about {needed / 1e9:.3g} GB of memory, more than the 0.1 GB available" in (
+        message
+    )
+    assert "cache_size=1" in message  # says what to do about it
+
+
+def test_available_memory_is_the_free_physical_memory():
+    free = available_memory()
+    assert isinstance(free, int) and free > 0
+    assert free <= os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    check_memory(1, available=None)  # one byte always fits
+
+
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        ((2, 1, "lscm"), "at least 3 vertices"),
+        ((100, 150, "nope"), "realize must be one of"),
+        ((100, 150, "lscm", 0), "n_frames must be at least 1"),
+    ],
+)
+def test_bad_arguments(args, match):
+    with pytest.raises(ValueError, match=match):
+        estimate_memory(*args)
+    with pytest.raises(ValueError, match="batch must be at least 1"):
+        estimate_memory(100, 150, "lscm", 2, batch=0)
+
+
+SCALE_SCRIPT = textwrap.dedent(
+    """
+    import json, resource, sys, time
+    import jax, numpy as np
+    jax.config.update("jax_enable_x64", True)
+    import jaxinterp as ji
+    data = np.load(sys.argv[1])
+    V0, V1, F = data["V0"], data["V1"], data["F"]
+    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    start = time.perf_counter()
+    X = np.asarray(ji.Interpolator(V0, V1, F, realize="lscm")(0.5))
+    seconds = time.perf_counter() - start
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    print(json.dumps({"V": len(V0), "F": len(F), "base": base, "peak": peak,
+                      "seconds": seconds, "finite": bool(np.isfinite(X).all())}))
+    """
+)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    os.environ.get("JAXINTERP_SCALE_TEST") != "1",
+    reason="a 100k-face interpolation (~30 s): set JAXINTERP_SCALE_TEST=1",
+)
+def test_100k_faces_lscm_peak_rss(tmp_path):
+    """LSCM with the default solver on ~100k faces completes; its peak RSS (measured in a fresh
+    process by `resource.getrusage`) is within the model's reach and well under 2 GB."""
+    import numpy as np
+
+    mesh = ji.demo_mesh("figure", 100_000)
+    V0, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    np.savez(tmp_path / "mesh.npz", V0=V0, V1=ji.deform.tutte(V0, F), F=F)
+    proc = subprocess.run(
+        [sys.executable, "-c", SCALE_SCRIPT, str(tmp_path / "mesh.npz")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    print(result)
+    assert result["finite"] and result["F"] > 95_000
+    growth = result["peak"] - result["base"]
+    estimate = estimate_memory(result["V"], result["F"], "lscm")
+    assert 0.7 * growth <= estimate <= 1.4 * growth
+    assert result["peak"] < 2e9
