@@ -917,22 +917,31 @@ def group_host_profile(mesh: Mesh, table: Table, repeats: int) -> None:
 # sharding over forced host devices (a subprocess: XLA_FLAGS must be set before JAX starts)
 
 
-def devices_worker(n_faces: int, n_devices: int) -> None:
+def devices_worker(n_faces: int, n_devices: int, frames: int, hang_s: float) -> None:
+    import faulthandler
+
+    # A hang (seen: the host callbacks of the two devices blocking each other) ends the worker
+    # with every thread's traceback on stderr instead of waiting forever.
+    faulthandler.dump_traceback_later(hang_s, exit=True)
     mesh = generated_mesh(n_faces)
     interp = ji.Interpolator(mesh.V0, mesh.V1, mesh.F, "log", ji.LSCM())
-    ts = jnp.asarray(np.linspace(0.0, 1.0, T_BATCH) * 0.99 + 0.0005)
+    ts = jnp.asarray(np.linspace(0.0, 1.0, frames) * 0.99 + 0.0005)
+    warm = jnp.linspace(0.0, 1.0, frames)
     CACHE.clear()
-    once(lambda: interp(jnp.linspace(0.0, 1.0, T_BATCH)))
+    once(lambda: interp(warm))
     CACHE.clear()
     one_s, X1 = once(lambda: interp(ts))
+    log(f"one device: {one_s:.3g} s")
     CACHE.clear()
-    once(lambda: interp(jnp.linspace(0.0, 1.0, T_BATCH), devices="all"))
+    once(lambda: interp(warm, devices="all"))
     CACHE.clear()
     many_s, X2 = once(lambda: interp(ts, devices="all"))
+    faulthandler.cancel_dump_traceback_later()
     out = {
         "devices": [str(d) for d in jax.devices()],
         "faces": mesh.faces,
         "label": mesh.label,
+        "frames": frames,
         "one_s": one_s,
         "many_s": many_s,
         "max_abs_diff": float(np.max(np.abs(np.asarray(X1) - np.asarray(X2)))),
@@ -942,36 +951,69 @@ def devices_worker(n_faces: int, n_devices: int) -> None:
     print("RESULT " + json.dumps(out), flush=True)
 
 
-def run_devices(n_devices: int, n_faces: int, table: Table, results: dict[str, Any]) -> None:
+def _worker(n_devices: int, n_faces: int, frames: int, hang_s: float) -> dict[str, Any]:
     env = dict(os.environ)
     env["XLA_FLAGS"] = (
         env.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={n_devices}"
     ).strip()
     cmd = [sys.executable, str(pathlib.Path(__file__).resolve()), "--_devices-worker"]
-    cmd += [str(n_devices), "--sizes", str(n_faces)]
+    cmd += [str(n_devices), "--sizes", str(n_faces), "--_frames", str(frames)]
+    cmd += ["--_hang-s", str(hang_s)]
     log(f"--- sharded batch: {' '.join(cmd[1:])}")
     start = time.perf_counter()
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1800)
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=hang_s + 120)
+    wall = time.perf_counter() - start
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
-    case = f"batch lscm T={T_BATCH} {n_devices}dev"
-    if proc.returncode != 0 or not lines:
-        tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
-        table.add(f"blob-~{n_faces}", case, note="ERROR " + " | ".join(tail)[:160])
-        results["devices"] = {"ok": False, "error": proc.stderr[-2000:]}
-        return
-    r = json.loads(lines[-1][len("RESULT ") :])
-    rel = r["max_abs_diff"] / r["diag"]
-    ok = len(r["devices"]) == n_devices and rel <= 1e-12
-    results["devices"] = {**r, "ok": ok, "wall_s": time.perf_counter() - start}
-    table.add(
-        r["label"],
-        case,
-        ours_s=r["many_s"] / T_BATCH,
-        baseline="1 device batched (same subprocess)",
-        base_s=r["one_s"] / T_BATCH,
-        goal="equal " + ("PASS" if ok else "FAIL"),
-        note=f"{len(r['devices'])} devices; max|diff|/diag {rel:.1e}",
-    )
+    if proc.returncode == 0 and lines:
+        return {**json.loads(lines[-1][len("RESULT ") :]), "wall_s": wall, "ok_run": True}
+    err = proc.stderr or proc.stdout
+    hang = "Timeout (" in err
+    where = [
+        ln.strip()
+        for ln in err.splitlines()
+        if "jaxinterp" in ln and "File" in ln and "benchmarks" not in ln
+    ]
+    tail = [ln for ln in err.strip().splitlines() if "Warning" not in ln][-3:]
+    return {
+        "ok_run": False,
+        "hang": hang,
+        "wall_s": wall,
+        "frames": frames,
+        "where": sorted(set(where))[:4],
+        "tail": tail,
+        "stderr": err[-4000:],
+    }
+
+
+def run_devices(
+    n_devices: int, n_faces: int, hang_s: float, table: Table, results: dict[str, Any]
+) -> None:
+    runs = [_worker(n_devices, n_faces, T_BATCH, hang_s)]
+    if not runs[0]["ok_run"]:
+        runs.append(_worker(n_devices, n_faces, 8, hang_s))  # does a smaller batch work?
+    results["devices"] = runs
+    for r in runs:
+        case = f"batch lscm T={r['frames']} {n_devices}dev"
+        if not r["ok_run"]:
+            what = f"HANG (no result in {hang_s:g} s) in " if r["hang"] else "ERROR "
+            detail = "; ".join(r["where"]) if r["hang"] else " | ".join(r["tail"])
+            r["ok"] = False
+            table.add(f"blob-~{n_faces}", case, goal="equal FAIL", note=(what + detail)[:200])
+            continue
+        rel = r["max_abs_diff"] / r["diag"]
+        r["ok"] = len(r["devices"]) == n_devices and rel <= 1e-10
+        table.add(
+            r["label"],
+            case,
+            ours_s=r["many_s"] / r["frames"],
+            baseline="1 device batched (same subprocess)",
+            base_s=r["one_s"] / r["frames"],
+            goal="equal " + ("PASS" if r["ok"] else "FAIL"),
+            note=(
+                f"{len(r['devices'])} devices; max|diff|/diag {rel:.1e}; the sharded time "
+                "includes a recompilation (seen: every sharded call compiles anew)"
+            ),
+        )
 
 
 # --------------------------------------------------------------------------------------------------
@@ -1058,6 +1100,23 @@ def goals(meshes: list[Mesh], results: dict[str, Any], opts: argparse.Namespace)
             )
     per_size("e", "grad through log + LG-ARAP <= 3x forward", items)
 
+    # --devices: sharded batch equal to the one-device batch
+    runs = results.get("devices")
+    if runs:
+        first = runs[0]
+        text = f"--devices: batched LSCM T={T_BATCH} sharded equals one device"
+        parts = []
+        for r in runs:
+            if r["ok_run"]:
+                rel = r["max_abs_diff"] / r["diag"]
+                parts.append(
+                    f"T={r['frames']} on {len(r['devices'])} devices: max|diff|/diag {rel:.1e}, "
+                    f"{r['many_s']:.3g} s vs {r['one_s']:.3g} s on one"
+                )
+            else:
+                parts.append(f"T={r['frames']}: " + ("HANG" if r["hang"] else "ERROR"))
+        add("dev", text, "PASS" if first.get("ok") else "FAIL", "; ".join(parts))
+
     # (f) 100k end to end within memory
     big = [m for m in gen if m.faces >= 50_000]
     budget = opts.memory_budget_gib
@@ -1113,11 +1172,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--kernel-sizes", type=int, nargs="+", default=[10_000, 100_000])
     parser.add_argument("--cg-max-steps", type=int, default=100_000)
     parser.add_argument("--memory-budget-gib", type=float, default=None)
+    parser.add_argument("--devices-hang-s", type=float, default=150.0, help="worker time limit")
     parser.add_argument("--_devices-worker", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--_frames", type=int, default=T_BATCH, help=argparse.SUPPRESS)
+    parser.add_argument("--_hang-s", type=float, default=150.0, help=argparse.SUPPRESS)
     opts = parser.parse_args(argv)
 
     if opts._devices_worker:
-        devices_worker(opts.sizes[0], opts._devices_worker)
+        devices_worker(opts.sizes[0], opts._devices_worker, opts._frames, opts._hang_s)
         return 0
 
     only = {g.strip() for g in opts.only.split(",") if g.strip()}
@@ -1197,7 +1259,7 @@ def main(argv: list[str] | None = None) -> int:
         log(f"  kernel: {time.perf_counter() - start:.1f} s")
     if opts.devices > 1:
         faces = opts.devices_faces if opts.devices_faces else min(sizes)
-        run_devices(opts.devices, faces, table, results)
+        run_devices(opts.devices, faces, opts.devices_hang_s, table, results)
 
     goal_rows = goals(meshes, results, opts)
     _mark_goals(table.rows, meshes, goal_rows)

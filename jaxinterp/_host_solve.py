@@ -31,18 +31,22 @@ class _FactorCache:
         self.hits = 0
         self.misses = 0
 
-    def get(self, key, make, capacity: int):
+    def get(self, key, make, capacity: int, max_bytes: float):
+        """The cached value of `key`, or `make()`'s (a `(value, n_bytes)` pair), kept within
+        `capacity` items and `max_bytes` (the least recently used go first; the newest stays)."""
         with self._lock:
             if key in self._items:
                 self._items.move_to_end(key)
                 self.hits += 1
-                return self._items[key]
-        value = make()
+                return self._items[key][0]
+        value, n_bytes = make()
         with self._lock:
             self.misses += 1
-            self._items[key] = value
-            while len(self._items) > capacity:
-                self._items.popitem(last=False)
+            self._items[key] = (value, n_bytes)
+            total = sum(b for _, b in self._items.values())
+            while len(self._items) > 1 and (len(self._items) > capacity or total > max_bytes):
+                _, (_, b) = self._items.popitem(last=False)
+                total -= b
         return value
 
     def clear(self):
@@ -150,9 +154,11 @@ def _host(edges, weights, pins, boundary, nxt, prv, b, *, n, lscm, options: Chol
 
         def make(k=k):
             A = _assemble(edges, wb[k], n, boundary, nxt, prv, pb[k], lscm)
-            return _Factor(A, backend)
+            # A rough size of the factor: the fill of a 2D mesh's Cholesky factor is about
+            # 10 times the matrix's nonzeros (measured with cholespy on our meshes).
+            return _Factor(A, backend), 10 * 12 * A.nnz
 
-        factor = CACHE.get(key, make, options.cache_size)
+        factor = CACHE.get(key, make, options.cache_size, options.cache_bytes)
         rhs = bb[k].reshape(-1) if lscm else bb[k]
         x = factor.solve(rhs)
         out[k] = x.reshape(bb[k].shape)

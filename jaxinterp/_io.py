@@ -29,6 +29,10 @@ class MeshFormatError(ValueError):
         self.line = line
 
 
+# No mesh has more vertices than this; larger indices would overflow int64.
+_MAX_INDEX = 2**62
+
+
 def _error(path, line: int | None, problem: str) -> MeshFormatError:
     where = f"{path}, line {line}" if line is not None else f"{path}"
     return MeshFormatError(f"{where}: {problem}", path=path, line=line)
@@ -115,6 +119,8 @@ def _read_obj(path: pathlib.Path) -> tuple[np.ndarray, np.ndarray]:
                     ) from None
                 if i == 0:
                     raise _error(path, lineno, "face vertex index 0: OBJ indices start at 1")
+                if abs(i) > _MAX_INDEX:
+                    raise _error(path, lineno, f"face vertex index {i} is out of range")
                 if i < 0:  # relative to the vertices read so far
                     if -i > n:
                         raise _error(

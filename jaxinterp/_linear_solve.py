@@ -151,12 +151,14 @@ class Cholesky(eqx.Module):
     **Arguments:**
 
     - `backend`: `"auto"`, `"cholespy"` or `"scipy"`.
-    - `cache_size`: how many factorizations to keep (at least the number of frames solved in
-      one batched call, for Local/Global to reuse them across iterations).
+    - `cache_size`, `cache_bytes`: how many factorizations to keep, and roughly how much memory
+      they may take (least recently used first out). Local/Global reuses a frame's factor across
+      its iterations, so a batched call wants room for all its frames' factors.
     """
 
     backend: str = eqx.field(static=True, default="auto")
     cache_size: int = eqx.field(static=True, default=256)
+    cache_bytes: float = eqx.field(static=True, default=2e9)
 
     def __check_init__(self):
         if self.backend not in ("auto", "cholespy", "scipy"):

@@ -116,7 +116,7 @@ def _model_and_cache(realize) -> tuple[str, _Model, int | None]:
     from ._local_global import LocalGlobal
     from ._lscm import LSCM
 
-    kinds = {LSCM: "lscm", Baxter: "baxter", BFF: "bff", CETM: "cetm"}
+    kinds: dict[type, str] = {LSCM: "lscm", Baxter: "baxter", BFF: "bff", CETM: "cetm"}
     name = realize.mode if isinstance(realize, LocalGlobal) else kinds.get(type(realize))
     if name is None:
         raise ValueError(f"no memory model for the realization {type(realize).__name__}")

@@ -201,15 +201,9 @@ def test_mutated_valid_files(folder, case):
 
 
 # ------------------------------------------------------------------------------------------------
-# Known failure, kept visible
+# Found by the fuzzer: an index beyond int64 once escaped as OverflowError
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=OverflowError,
-    reason="_io._read_obj: np.array(faces, dtype=np.int64) overflows on a face index beyond "
-    "int64 (OverflowError, not MeshFormatError); a one-line range check fixes it",
-)
 def test_obj_face_index_beyond_int64(folder):
     text = "v 0 0\nv 1 0\nv 0 1\nf 1 2 99999999999999999999\n"
     assert load_or_refuse(folder / "big.obj", text.encode()) == "MeshFormatError"

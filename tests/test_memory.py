@@ -98,17 +98,28 @@ def test_bad_arguments(args, match):
 
 SCALE_SCRIPT = textwrap.dedent(
     """
-    import json, resource, sys, time
+    import json, pathlib, resource, sys, time
     import jax, numpy as np
     jax.config.update("jax_enable_x64", True)
     import jaxinterp as ji
+
+    def peak_rss():
+        # Linux: a process started by fork + exec inherits its parent's ru_maxrss (a big pytest
+        # process hides the child's own peak); VmHWM is the peak of this process's own memory.
+        status = pathlib.Path("/proc/self/status")
+        if status.exists():
+            for line in status.read_text().splitlines():
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
     data = np.load(sys.argv[1])
     V0, V1, F = data["V0"], data["V1"], data["F"]
-    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    base = peak_rss()
     start = time.perf_counter()
     X = np.asarray(ji.Interpolator(V0, V1, F, realize="lscm")(0.5))
     seconds = time.perf_counter() - start
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    peak = peak_rss()
     print(json.dumps({"V": len(V0), "F": len(F), "base": base, "peak": peak,
                       "seconds": seconds, "finite": bool(np.isfinite(X).all())}))
     """
@@ -122,7 +133,8 @@ SCALE_SCRIPT = textwrap.dedent(
 )
 def test_100k_faces_lscm_peak_rss(tmp_path):
     """LSCM with the default solver on ~100k faces completes; its peak RSS (measured in a fresh
-    process by `resource.getrusage`) is within the model's reach and well under 2 GB."""
+    process: VmHWM, or `resource.getrusage` off Linux) is within the model's reach and well under
+    2 GB."""
     import numpy as np
 
     mesh = ji.demo_mesh("figure", 100_000)
