@@ -35,15 +35,24 @@ mesh, and gives `ratio = ours / baseline` (below 1: ours is faster). The rows:
 - `bff`: log edge-length blending + `ji.BFF()`; no libigl/SciPy BFF exists, so the baselines
   are `igl.lscm` (a conformal flattening of the same size) and our `lscm chol`.
 - `grad lscm` / `grad arap`: one `jax.grad` of `sum(W * frame)` with respect to `(t, V0, V1)`
-  (implicit adjoints), against the forward pass of the same jitted loss.
-- `batch <r> T=64`: one vmapped call `interp(ts)` of 64 frames against a Python loop of 64 calls
-  `interp(t)`; per-frame milliseconds (frames per second in the note). The measured times differ
+  (implicit adjoints), against the forward pass of the same jitted loss. From
+  `--grad-subprocess-faces` (50k) on, in a fresh process limited to `--grad-timeout-s`, as the
+  adjoint GMRES can run for very long (its cap counts restarts of 100 steps).
+- `batch <r> T=64` (r = lscm, arap and lscm-cg; `--quick`: lscm): one vmapped call `interp(ts)`
+  of 64 frames against a Python loop of 64 calls `interp(t)`; per-frame milliseconds (frames per
+  second in the note); meshes up to `--batch-max-faces`. The measured times differ
   from the warm-up's and from each other's, and the factor cache is cleared before each
   measurement, so no factorization is reused across measurements.
 - `kernel log`: `ji.blend_jacobians` (jit, ahead of time) on random Jacobians, against the
   closed-form NumPy kernel and `np.linalg.svd` (`bench_blend`).
-- `profile ...`: the host factorizations behind the default solver (cholespy and SciPy's `splu`
-  on the matrices our frames factor) against libigl's whole `lscm` / `arap_precomputation`.
+- `profile factor/solve ...` (generated meshes): the host factorizations behind the default
+  solver, cholespy, on the matrices our frames factor (the pinned LSCM 2V system and the pinned
+  Laplacian), against SciPy's `splu` (as `ji.Cholesky(backend="scipy")` calls it, and told the
+  matrix is symmetric) and libigl's whole `lscm` / `arap_precomputation`.
+- `profile host ...`: where a frame's or a gradient's time goes: the time inside the host
+  callback of the default solver (factorizations, assembly, the rest: hashing, cache, solves)
+  against the whole call, with the number of host solves (for a gradient, the backward ones:
+  one per adjoint GMRES matvec of LG-ARAP).
 - `batch lscm T=64 2dev` (`--devices 2`): the batched LSCM re-run in a subprocess with
   `XLA_FLAGS=--xla_force_host_platform_device_count=2`, `interp(ts, devices="all")` against the
   one-device call in the same subprocess; the frames must be equal.
@@ -262,13 +271,16 @@ class Mesh:
         self.pins = np.asarray(self.conn.pins, dtype=np.int64)
         self.F64 = np.asarray(self.conn.F, dtype=np.int64)
         self.results: dict[str, Any] = {}
+        self.n_requested = self.faces
 
 
 def generated_mesh(n_faces: int) -> Mesh:
     m = ji.demo_mesh("blob", n_faces=n_faces)
     V0 = np.asarray(m.vertices, dtype=np.float64)
     F = np.asarray(m.faces, dtype=np.int32)
-    return Mesh(f"blob-{len(F)}", V0, ji.deform.tutte(V0, F), F, generated=True)
+    mesh = Mesh(f"blob-{len(F)}", V0, ji.deform.tutte(V0, F), F, generated=True)
+    mesh.n_requested = n_faces
+    return mesh
 
 
 def real_meshes(which: str) -> tuple[list[Mesh], list[str]]:
@@ -406,8 +418,11 @@ def group_lscm(mesh: Mesh, ts: np.ndarray, table: Table, opts: argparse.Namespac
         stats = o["frame"].stats
         iters = int(stats["cg_steps"])
         diff = frame_diff(o["frame"].vertices, sp_r["out"], M.diag)
-        default = type(ji.LSCM().solver).__name__
-        note = f"default solver {default}; |ours-scipy|/diag {diff:.1e}"
+        if isinstance(solver, ji.CG):
+            note = f"Jacobi CG rtol {solver.rtol:g}; |ours-scipy|/diag {diff:.1e}"
+        else:
+            default = type(ji.LSCM().solver).__name__
+            note = f"default solver: {default}; |ours-scipy|/diag {diff:.1e}"
         table.add(
             lab,
             case,
@@ -482,8 +497,11 @@ def group_arap(mesh: Mesh, ts: np.ndarray, table: Table, opts: argparse.Namespac
         iters = int(stats["iterations"])
         case = f"arap {name}"
         if name == "conv":
-            sp_conv = baseline(lambda t: spa.frame(t, rtol=lg_default.rtol), ts)
+            sp_conv = baseline(
+                lambda t: spa.frame(t, rtol=lg_default.rtol, max_steps=lg_default.max_steps), ts
+            )
             n_sp = sp_conv["out"][1]
+            capped = n_sp >= lg_default.max_steps  # the same cap as ours
             diff = frame_diff(o["frame"].vertices, sp_conv["out"][0], M.diag)
             res["arap_scipy_conv"] = sp_conv
             table.add(
@@ -493,10 +511,13 @@ def group_arap(mesh: Mesh, ts: np.ndarray, table: Table, opts: argparse.Namespac
                 compile_s=o["compile_s"],
                 iters=iters,
                 mem=o["mem"],
-                baseline=f"scipy plain L/G same rule ({n_sp} it)",
+                baseline=f"scipy plain L/G same rule ({n_sp} it{', cap' if capped else ''})",
                 base_s=sp_conv["s"],
                 base_mem=sp_conv["mem"],
-                note=f"Anderson; rtol {lg_default.rtol:g}; |ours-scipy|/diag {diff:.1e}",
+                note=(
+                    f"Anderson; rtol {lg_default.rtol:g}; |ours-scipy|/diag {diff:.1e}"
+                    + ("; scipy NOT converged at the iteration cap" if capped else "")
+                ),
             )
             sp_same = baseline(lambda t, n=iters: spa.frame(t, n_iter=n), ts)
             res["arap_scipy_same"] = sp_same
@@ -604,42 +625,144 @@ def group_bff(mesh: Mesh, ts: np.ndarray, table: Table, opts: argparse.Namespace
         )
 
 
-def group_grad(mesh: Mesh, ts: np.ndarray, table: Table, opts: argparse.Namespace) -> None:
-    M, lab, res = mesh, mesh.label, mesh.results
-    W = jnp.asarray(np.random.default_rng(0).standard_normal(M.V0.shape))
-    F = np.asarray(M.F)
-    V0, V1 = jnp.asarray(M.V0), jnp.asarray(M.V1)
-    for name, realize in (("lscm", ji.LSCM()), ("arap", ji.LocalGlobal())):
+class Mem:
+    """A memory record with the interface of `Peak` (for results read back from a worker)."""
+
+    def __init__(self, peak_mib: float, plus_mib: float, exact: bool = True):
+        self.peak_mib, self.plus_mib, self.exact = peak_mib, plus_mib, exact
+
+    fmt = Peak.fmt
+
+
+def measure_grads(
+    mesh: Mesh,
+    ts: np.ndarray,
+    emit: Callable[[dict], None] = lambda _: None,
+    names: tuple[str, ...] = ("lscm", "arap"),
+) -> dict[str, dict[str, Any]]:
+    """One `jax.grad` of `sum(W * frame)` w.r.t. `(t, V0, V1)` and the forward of the same loss,
+    for log + LSCM and log + LG-ARAP (default options); `emit` is told of every call."""
+    W = jnp.asarray(np.random.default_rng(0).standard_normal(mesh.V0.shape))
+    F = np.asarray(mesh.F)
+    V0, V1 = jnp.asarray(mesh.V0), jnp.asarray(mesh.V1)
+    out: dict[str, dict[str, Any]] = {}
+    for name in names:
+        realize = {"lscm": ji.LSCM, "arap": ji.LocalGlobal}[name]()
 
         def loss(t, V0, V1, realize=realize):
             return jnp.sum(W * ji.Interpolator(V0, V1, F, "log", realize)(t))
 
         fwd = jax.jit(loss)
         grad = jax.jit(jax.grad(loss, argnums=(0, 1, 2)))
+        r: dict[str, Any] = {"fns": (fwd, grad, V0, V1)}
         try:
-            with Peak() as fmem:
-                CACHE.clear()
-                f_first, _ = once(lambda f=fwd: f(strong(0.5), V0, V1))
-                f_s, _ = steady(lambda t, f=fwd: f(strong(t), V0, V1), ts)
-            with Peak() as gmem:
-                CACHE.clear()
-                g_first, _ = once(lambda f=grad: f(strong(0.5), V0, V1))
-                g_s, g = steady(lambda t, f=grad: f(strong(t), V0, V1), ts)
+            for kind, fn in (("forward", fwd), ("grad", grad)):
+                times = []
+                with Peak() as mem:
+                    for k, t in enumerate([0.5, *ts]):
+                        CACHE.clear()
+                        s, value = once(lambda f=fn, t=t: f(strong(t), V0, V1))
+                        if k:
+                            times.append(s)
+                        else:
+                            first = s
+                        emit({"name": name, "kind": kind, "t": float(t), "s": s})
+                r[kind] = {
+                    "s": statistics.median(times),
+                    "compile_s": max(first - statistics.median(times), 0.0),
+                    "mem": mem,
+                }
+                if kind == "grad":
+                    r["finite"] = all(bool(jnp.all(jnp.isfinite(x))) for x in value)
         except Exception as err:  # noqa: BLE001
-            table.add(lab, f"grad {name}", note="ERROR " + error_text(err))
+            r["error"] = error_text(err)
+        out[name] = r
+    return out
+
+
+def grad_worker(n_faces: int, repeats: int) -> None:
+    mesh = generated_mesh(n_faces)
+    ts = np.linspace(0.4, 0.6, repeats) if repeats > 1 else np.array([0.45])
+    emit = lambda d: print("CALL " + json.dumps(d), flush=True)
+    for name in ("lscm", "arap"):
+        res = measure_grads(mesh, ts, emit, names=(name,))
+        for r in res.values():
+            r.pop("fns", None)
+            for kind in ("forward", "grad"):
+                if kind in r:
+                    m = r[kind].pop("mem")
+                    r[kind]["peak_mib"], r[kind]["plus_mib"] = m.peak_mib, m.plus_mib
+        print("RESULT " + json.dumps(res), flush=True)
+
+
+def grads_in_subprocess(mesh: Mesh, reps: int, timeout: float) -> tuple[dict, str]:
+    """`measure_grads` in a fresh process with a time limit: (results, message)."""
+    cmd = [sys.executable, str(pathlib.Path(__file__).resolve()), "--_grad-worker"]
+    cmd += ["--sizes", str(mesh.n_requested), "--repeats", str(reps)]
+    log(f"    grad worker (limit {timeout:g} s): {' '.join(cmd[1:])}")
+    start = time.perf_counter()
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        stdout, message = proc.stdout, "" if proc.returncode == 0 else f"exit {proc.returncode}"
+    except subprocess.TimeoutExpired as err:
+        raw = err.stdout or b""
+        stdout = raw.decode() if isinstance(raw, bytes) else raw
+        message = f"TIMEOUT after {time.perf_counter() - start:.0f} s"
+    calls = [json.loads(ln[5:]) for ln in stdout.splitlines() if ln.startswith("CALL ")]
+    res: dict[str, Any] = {}
+    for ln in stdout.splitlines():
+        if ln.startswith("RESULT "):
+            res.update(json.loads(ln[7:]))
+    for r in res.values():
+        for kind in ("forward", "grad"):
+            if kind in r:
+                r[kind]["mem"] = Mem(r[kind].pop("peak_mib"), r[kind].pop("plus_mib"))
+    for name in ("lscm", "arap"):
+        if name in res:
             continue
-        finite = all(bool(jnp.all(jnp.isfinite(x))) for x in g)
-        res[f"grad {name}"] = {"s": g_s, "forward_s": f_s, "mem": gmem, "fns": (fwd, grad, V0, V1)}
+        # what finished before the limit
+        done = [c for c in calls if c["name"] == name]
+        if not done:
+            res[name] = {"error": f"{message or 'no result'}: not started"}
+            continue
+        text = ", ".join(f"{c['kind']} t={c['t']:.2f} {c['s']:.3g} s" for c in done)
+        res[name] = {"error": f"{message}; finished: {text}; the next call did not finish"}
+    return res, message
+
+
+def group_grad(mesh: Mesh, ts: np.ndarray, table: Table, opts: argparse.Namespace) -> None:
+    M, lab, res = mesh, mesh.label, mesh.results
+    if M.faces >= opts.grad_subprocess_faces:
+        out, _ = grads_in_subprocess(M, len(ts), opts.grad_timeout_s)
+        where = f"fresh process, limit {opts.grad_timeout_s:g} s"
+    else:
+        out, where = measure_grads(M, ts), "in process"
+    for name, r in out.items():
+        if "error" in r or "grad" not in r:
+            res[f"grad {name}"] = {"error": r.get("error", "?")}
+            table.add(lab, f"grad {name}", note="ERROR " + r.get("error", "?"))
+            continue
+        f, g = r["forward"], r["grad"]
+        res[f"grad {name}"] = {
+            "s": g["s"],
+            "forward_s": f["s"],
+            "mem": g["mem"],
+            **({"fns": r["fns"]} if "fns" in r else {}),
+        }
         table.add(
             lab,
             f"grad {name}",
-            ours_s=g_s,
-            compile_s=max(g_first - g_s, 0.0),
-            mem=gmem,
+            ours_s=g["s"],
+            compile_s=g["compile_s"],
+            mem=g["mem"],
             baseline="forward (same jitted loss)",
-            base_s=f_s,
-            base_mem=fmem,
-            note=("d/d(t, V0, V1); " + ("finite" if finite else "NON-FINITE gradient")),
+            base_s=f["s"],
+            base_mem=f["mem"],
+            note=(
+                "d/d(t, V0, V1); "
+                + ("finite" if r.get("finite") else "NON-FINITE gradient")
+                + f"; {where}"
+            ),
         )
 
 
@@ -774,11 +897,35 @@ def group_profile(mesh: Mesh, table: Table, repeats: int) -> None:
         b = np.random.default_rng(0).standard_normal(A.shape[0] if lscm else (A.shape[0], 2))
         chol = med(lambda A=A: hs._Factor(A, "cholespy"))
         splu = med(lambda A=A: hs._Factor(A, "scipy"))
+        # SuperLU told that the matrix is symmetric: MMD ordering of A + A^T, no pivoting.
+        splu_sym = med(
+            lambda A=A: scipy.sparse.linalg.splu(
+                A,
+                permc_spec="MMD_AT_PLUS_A",
+                diag_pivot_thresh=0.0,
+                options={"SymmetricMode": True},
+            )
+        )
         fc, fs = hs._Factor(A, "cholespy"), hs._Factor(A, "scipy")
         chol_solve = med(lambda fc=fc, b=b: fc.solve(b))
         splu_solve = med(lambda fs=fs, b=b: fs.solve(b))
-        prof[kind] = {"cholespy": chol, "splu": splu, "igl": igl_s, "n": A.shape[0], "nnz": A.nnz}
+        prof[kind] = {
+            "cholespy": chol,
+            "splu": splu,
+            "splu_symmetric": splu_sym,
+            "igl": igl_s,
+            "n": A.shape[0],
+            "nnz": A.nnz,
+        }
         note = f"n {A.shape[0]}, nnz {A.nnz}"
+        table.add(
+            lab,
+            f"profile factor {kind}",
+            ours_s=chol,
+            baseline="scipy splu symmetric MMD",
+            base_s=splu_sym,
+            note="cholespy vs splu(permc_spec=MMD_AT_PLUS_A, SymmetricMode)",
+        )
         table.add(
             lab,
             f"profile factor {kind}",
@@ -879,7 +1026,7 @@ def group_host_profile(mesh: Mesh, table: Table, repeats: int) -> None:
         items.append(("arap conv frame", lambda: interp.solve(0.45), its))
     for name in ("lscm", "arap"):
         g = res.get(f"grad {name}")
-        if g:
+        if g and "fns" in g:
             fwd, grad, V0, V1 = g["fns"]
             for case, f in ((f"grad {name} fwd", fwd), (f"grad {name}", grad)):
                 items.append((case, lambda f=f, a=(V0, V1): f(strong(0.45), *a), None))
@@ -1093,7 +1240,9 @@ def goals(meshes: list[Mesh], results: dict[str, Any], opts: argparse.Namespace)
     items = []
     for m in gen:
         g = m.results.get("grad arap")
-        if g:
+        if g and "error" in g:
+            items.append((m.label, g["error"][:160], False))
+        elif g:
             r = g["s"] / g["forward_s"]
             items.append(
                 (m.label, f"{1e3 * g['s']:.4g} vs {1e3 * g['forward_s']:.4g} ms x{r:.3g}", r <= 3)
@@ -1172,12 +1321,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--kernel-sizes", type=int, nargs="+", default=[10_000, 100_000])
     parser.add_argument("--cg-max-steps", type=int, default=100_000)
     parser.add_argument("--memory-budget-gib", type=float, default=None)
-    parser.add_argument("--devices-hang-s", type=float, default=150.0, help="worker time limit")
+    parser.add_argument("--devices-hang-s", type=float, default=90.0, help="worker time limit")
+    parser.add_argument(
+        "--grad-subprocess-faces",
+        type=int,
+        default=50_000,
+        help="from this size on, the gradients run in a fresh process with --grad-timeout-s",
+    )
+    parser.add_argument("--grad-timeout-s", type=float, default=240.0)
+    parser.add_argument("--_grad-worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--_devices-worker", type=int, default=0, help=argparse.SUPPRESS)
     parser.add_argument("--_frames", type=int, default=T_BATCH, help=argparse.SUPPRESS)
     parser.add_argument("--_hang-s", type=float, default=150.0, help=argparse.SUPPRESS)
     opts = parser.parse_args(argv)
 
+    if opts._grad_worker:
+        grad_worker(opts.sizes[0], opts.repeats)
+        return 0
     if opts._devices_worker:
         devices_worker(opts.sizes[0], opts._devices_worker, opts._frames, opts._hang_s)
         return 0
@@ -1193,7 +1353,7 @@ def main(argv: list[str] | None = None) -> int:
         opts.kernel_sizes = opts.kernel_sizes
     opts.batch_repeats = opts.batch_repeats or (1 if opts.quick else 2)
     opts.batch_realizations = (
-        opts.batch_realizations or ("lscm" if opts.quick else "lscm,arap")
+        opts.batch_realizations or ("lscm" if opts.quick else "lscm,arap,lscm-cg")
     ).split(",")
     real = opts.real or ("none" if opts.quick else "full")
     if opts.memory_budget_gib is None:
