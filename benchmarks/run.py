@@ -35,9 +35,9 @@ mesh, and gives `ratio = ours / baseline` (below 1: ours is faster). The rows:
 - `bff`: log edge-length blending + `ji.BFF()`; no libigl/SciPy BFF exists, so the baselines
   are `igl.lscm` (a conformal flattening of the same size) and our `lscm chol`.
 - `grad lscm` / `grad arap`: one `jax.grad` of `sum(W * frame)` with respect to `(t, V0, V1)`
-  (implicit adjoints), against the forward pass of the same jitted loss. From
-  `--grad-subprocess-faces` (50k) on, in a fresh process limited to `--grad-timeout-s`, as the
-  adjoint GMRES can run for very long (its cap counts restarts of 100 steps).
+  (implicit derivatives: LG-ARAP's is CG on the Hessian of its energy, preconditioned with the
+  frame's factor), against the forward pass of the same jitted loss. From
+  `--grad-subprocess-faces` (50k) on, in a fresh process limited to `--grad-timeout-s`.
 - `batch <r> T=64` (r = lscm, arap and lscm-cg; `--quick`: lscm): one vmapped call `interp(ts)`
   of 64 frames against a Python loop of 64 calls `interp(t)`; per-frame milliseconds (frames per
   second in the note); meshes up to `--batch-max-faces`. The measured times differ
@@ -52,7 +52,7 @@ mesh, and gives `ratio = ours / baseline` (below 1: ours is faster). The rows:
 - `profile host ...`: where a frame's or a gradient's time goes: the time inside the host
   callback of the default solver (factorizations, assembly, the rest: hashing, cache, solves)
   against the whole call, with the number of host solves (for a gradient, the backward ones:
-  one per adjoint GMRES matvec of LG-ARAP).
+  one per adjoint CG step of LG-ARAP).
 - `batch lscm T=64 2dev` (`--devices 2`): the batched LSCM re-run in a subprocess with
   `XLA_FLAGS=--xla_force_host_platform_device_count=2`, `interp(ts, devices="all")` against the
   one-device call in the same subprocess; the frames must be equal.

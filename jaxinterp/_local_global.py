@@ -12,20 +12,26 @@ the initial embedding, and `Delta_cor` with the soup's angles is the global step
 - Energies: ARAP Eq. (19) `sum_f A_f ((s1 - 1)^2 + (s2 - 1)^2)`; AEAP Eq. (21)
   `sum_f A_f (s1/s2 + s2/s1) (sqrt(s1 s2) - 1)^2`, `A_f` the soup triangle's area.
 
-The iteration is a fixed point `x = G(x)` solved by `optimistix.fixed_point` with an implicit
-adjoint (a matrix-free GMRES, never a dense LU: DESIGN.md pitfall 4), so `jax.grad` costs one
-adjoint solve rather than a backward pass through the iterations. `G` is equivariant under rigid
-motions, which would make `I - dG/dx` singular (pitfall 3): the gauge is fixed inside `G` by
-removing the weighted mean and turning the best-fit rotation relative to the initial embedding
-to zero after every global step. The global step's CG is warm-started from the current iterate
-with a tolerance far below the outer one (pitfall 5).
+The iteration is a fixed point `x = G(x)` solved by `optimistix.fixed_point`. `G` is
+equivariant under rigid motions, which would make `I - dG/dx` singular (pitfall 3): the gauge is
+fixed inside `G` by removing the weighted mean and turning the best-fit rotation relative to the
+initial embedding to zero after every global step. The global step's CG is warm-started from the
+current iterate with a tolerance far below the outer one (pitfall 5).
+
+Derivatives (ARAP). The global step minimizes `E(x, T) = sum_f A_f ||J_f(x) - T_f||^2` (the
+cotangent form above is that sum), so the ARAP energy is `E(x) = min_T E(x, T)` and, by the
+envelope theorem, its gradient is `2 (Delta_cor x - b(T(x)))`: the Local/Global fixed point is
+a stationary point of Eq. (19), and `I - dG/dx = Delta_cor^-1 H` with `H` the (symmetric)
+Hessian of Eq. (19). `jax.grad` and `jax.jvp` solve `H mu = rhs` by conjugate gradients
+preconditioned with the frame's `Delta_cor` solve (`jaxinterp._implicit`), matrix-free (never a
+dense LU: DESIGN.md pitfall 4), instead of a backward pass through the iterations.
 """
 
 from typing import Literal
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
-import lineax as lx
 import optimistix as optx
 from jaxtyping import Array, Float
 
@@ -33,6 +39,7 @@ from ._align import normalize_area
 from ._blend import affine_jacobians, singular_values, triangle_edges
 from ._connectivity import Connectivity
 from ._fixed_point import Anderson, FixedPointIteration, solve_fixed_point
+from ._implicit import StationaryProblem, stationary_point
 from ._laplacian import EdgeLaplacian, cotangents, edge_laplacian, solve_pinned
 from ._linear_solve import LinearSolver, SolveStats, tight_solver
 from ._lscm import lscm
@@ -97,6 +104,12 @@ def _fix_gauge(X: Array, ref: Array, w: Array) -> Array:
     return jnp.stack([c * X[:, 0] - s * X[:, 1], s * X[:, 0] + c * X[:, 1]], axis=1)
 
 
+def _rotation_about(X: Array, pin: Array) -> Array:
+    """The infinitesimal rotation of `X` about vertex `pin`."""
+    D = X - X[pin]
+    return jnp.stack([-D[:, 1], D[:, 0]], axis=1)
+
+
 class _Args(eqx.Module):
     P: Array
     cot: Array
@@ -125,12 +138,14 @@ class LocalGlobal(AbstractRealization):
     - `solver`: the linear solver of the LSCM start and the global steps (`jaxinterp.Cholesky`,
       the CPU default, factors `Delta_cor` once per frame; with `jaxinterp.CG` keep its `rtol`
       well below `rtol`: the default off the CPU is `CG(rtol=1e-12)`).
-    - `adjoint_rtol`, `adjoint_max_steps`: the GMRES (restarted every 100 steps) of the implicit
-      adjoint. Its system `I - dG/dx` is as ill-conditioned as the iteration is slow (on strong
-      deformations, hundreds of steps), which makes a gradient cost tens of forward passes.
-    - `adjoint`: replaces `default_adjoint()` (implicit for ARAP, unrolled for AEAP), e.g.
-      `optimistix.RecursiveCheckpointAdjoint()` to differentiate the unrolled iterations of
-      ARAP (for checking; much more expensive).
+    - `adjoint_rtol`, `adjoint_max_steps`: the conjugate gradients of ARAP's implicit
+      derivative (on the Hessian of Eq. 19, preconditioned with the frame's `Delta_cor` solve:
+      see the module docstring). Each step costs one global-step solve, and their number grows
+      with the square root of the forward iteration's slowness.
+    - `adjoint`: an `optimistix` adjoint replacing the default (`None`: the Hessian rule above
+      for ARAP, the unrolled iteration for AEAP), e.g. `optimistix.RecursiveCheckpointAdjoint()`
+      to differentiate ARAP's unrolled iterations (for checking; much more expensive), or
+      `optimistix.ImplicitAdjoint(lineax.GMRES(...))` for a Krylov solve on `I - dG/dx`.
     - `throw`: raise (through `equinox.error_if`) when the iteration does not converge.
 
     Frame statistics: `"iterations"`, `"energy"` (Eq. 19 or 21 at the result),
@@ -186,16 +201,50 @@ class LocalGlobal(AbstractRealization):
         args = _Args(P=P, cot=cot, L=L, ref=ref, w=w, conn=conn)
         return ref, args, {"lscm_cg_steps": stats.steps}
 
-    def __call__(self, interp, t):
-        X0, args, stats = self.initial(interp, t)
+    def _iterate(
+        self, X0: Array, args: _Args, adjoint: optx.AbstractAdjoint
+    ) -> tuple[Array, tuple[Array, Array]]:
+        """The fixed-point iteration from `X0`: `(X, (steps, converged))`."""
         X, steps, converged = solve_fixed_point(
             self.step,
             X0,
             args,
             solver=self.fixed_point_solver(),
             max_steps=self.max_steps,
-            adjoint=self.adjoint or self.default_adjoint(),
+            adjoint=adjoint,
         )
+        return X, (steps, converged)
+
+    def residual(self, X: Array, args: _Args) -> Array:
+        """`Delta_cor X - b(T(X))`, half the gradient of Eq. (19)."""
+        conn = args.conn
+        T = local_step(soup_jacobians(X, args.P, conn.F), self.mode)
+        return args.L.mv(X) - poisson_rhs(T, args.P, args.cot, conn.F, conn.n_vertices)
+
+    def _precondition(self, r: Array, args: _Args) -> Array:
+        """`Delta_cor^-1 r` with the pinned vertex held at 0 (the global step's solve)."""
+        return solve_pinned(args.L, args.conn.pins[:1], r, options=self.solver)[0]
+
+    def _solve(self, X0: Array, args: _Args) -> tuple[Array, tuple[Array, Array]]:
+        if self.adjoint is not None or self.mode == "aeap":
+            return self._iterate(X0, args, self.adjoint or optx.RecursiveCheckpointAdjoint())
+        problem = StationaryProblem(
+            # Not differentiated: the implicit rule of `stationary_point` replaces it.
+            solve=lambda X0, args: self._iterate(X0, args, optx.ImplicitAdjoint()),
+            residual=self.residual,
+            gauge=lambda X, args: _fix_gauge(X, args.ref, args.w),
+            precondition=self._precondition,
+            free=lambda args: jnp.ones_like(args.ref).at[args.conn.pins[0]].set(0.0),
+            null_space=lambda X, args: _rotation_about(X, args.conn.pins[0])[None],
+            rtol=self.adjoint_rtol,
+            max_steps=self.adjoint_max_steps,
+            throw=self.throw,
+        )
+        return stationary_point(jax.lax.stop_gradient(X0), args, problem=problem)
+
+    def __call__(self, interp, t):
+        X0, args, stats = self.initial(interp, t)
+        X, (steps, converged) = self._solve(X0, args)
         if self.throw:
             X = eqx.error_if(
                 X,
@@ -213,28 +262,6 @@ class LocalGlobal(AbstractRealization):
             "initial_energy": initial_energy,
             "converged": converged,
         }
-
-    def default_adjoint(self) -> optx.AbstractAdjoint:
-        """ARAP: the implicit adjoint (matrix-free GMRES). AEAP: the unrolled iteration.
-
-        AEAP's energy (Eq. 21) vanishes on every area-preserving map, so its fixed points form a
-        family (of dimension `B - 1` on a disk with `B` boundary vertices): `I - dG/dx` is
-        singular there and the frame is the member the iteration reaches from its LSCM start.
-        Its derivative is that of the iteration itself, through the unrolled loop
-        (`optimistix.RecursiveCheckpointAdjoint`), which costs memory and time in proportion to
-        the iterations.
-        """
-        if self.mode == "aeap":
-            return optx.RecursiveCheckpointAdjoint()
-        return optx.ImplicitAdjoint(
-            linear_solver=lx.GMRES(
-                rtol=self.adjoint_rtol,
-                atol=0.0,
-                max_steps=self.adjoint_max_steps,
-                restart=100,
-                stagnation_iters=self.adjoint_max_steps,
-            )
-        )
 
 
 def arap() -> LocalGlobal:

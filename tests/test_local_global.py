@@ -359,6 +359,45 @@ def test_gradients(mode):
     assert not problems, f"{mode}: " + "; ".join(problems)
 
 
+def test_gradient_on_the_horse():
+    """The implicit rule on a real pair whose Local/Global iteration is slow (~150 Anderson
+    steps; `I - dG/dx` has an eigenvalue ~1.4e-3, where a restarted GMRES adjoint stalled): the
+    gradient with the default adjoint options is finite and agrees with central differences of
+    the frames, and forward mode (`jax.jvp`, the same rule) agrees with reverse mode.
+
+    The forward solve is tightened (rtol 1e-12): at the default 1e-9 the frames themselves are
+    only ~1e-6 accurate on this slow iteration (step size / (1 - 0.9986)), which is the
+    size of the finite differences' error at h = 1e-4, not the gradient's."""
+    V0, V1, F = pair("horse")
+    rng = np.random.default_rng(5)
+    W = jnp.asarray(rng.standard_normal(V0.shape))
+    dV1 = jnp.asarray(rng.uniform(-1, 1, V0.shape))
+    t = 0.5
+
+    realize = ji.LocalGlobal(rtol=1e-12, max_steps=5000)
+
+    def loss(t, V1):
+        return jnp.sum(W * ji.Interpolator(V0, V1, F, "log", realize)(t))
+
+    g_t, g_1 = jax.jit(jax.grad(loss, argnums=(0, 1)))(t, V1)
+    assert np.all(np.isfinite(g_1))
+    batched = jax.jit(jax.vmap(loss, in_axes=(0, 0)))
+    h, hv = 1e-3, 1e-4 * M.bbox_diagonal(V0)
+    L = batched(
+        jnp.asarray([t - h, t + h, t, t]),
+        jnp.stack([V1, V1, V1 + hv * dV1, V1 - hv * dV1]),
+    )
+    fd_t = (L[1] - L[0]) / (2 * h)
+    fd_v = (L[2] - L[3]) / (2 * hv)
+    ad_v = jnp.sum(g_1 * dV1)
+    print(f"d/dt {float(g_t):+.8e} FD {float(fd_t):+.8e}")
+    print(f"d/dV1 {float(ad_v):+.8e} FD {float(fd_v):+.8e}")
+    assert abs(g_t - fd_t) <= 1e-4 * abs(fd_t)
+    assert abs(ad_v - fd_v) <= 1e-4 * abs(fd_v)
+    _, jv = jax.jit(lambda V1, dV1: jax.jvp(lambda V: loss(t, V), (V1,), (dV1,)))(V1, dV1)
+    assert abs(jv - ad_v) <= 1e-6 * abs(ad_v)
+
+
 # ------------------------------------------------------------------------------------------------
 # The paper's ordering on a high-distortion deformation
 
