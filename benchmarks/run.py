@@ -26,9 +26,10 @@ mesh, and gives `ratio = ours / baseline` (below 1: ours is faster). The rows:
   ||x_{k+1}||_inf`; its iteration count is in the baseline's name); (ii) the same SciPy pipeline
   with the SAME NUMBER of iterations as ours; (iii) libigl `arap_precomputation` +
   `arap_solve(max_iter = our count)` from the same LSCM start (libigl cannot take a soup: its
-  rest shape is the source mesh, a same-size problem with the same per-iteration work). The
-  precomputation is a per-frame cost in an interpolation (the soup changes with t), so the ratio
-  is to precompute + solve; the solve alone is in the note.
+  rest shape is the source mesh, a same-size problem with the same per-iteration work). A frame
+  of ours computes its start and its factorization (the soup changes with t), so libigl's frame
+  is `igl.lscm` (its start, timed on the rest mesh with our two pins) + precompute + solve; the
+  parts and the solve alone are in the note.
 - `arap fixed-k` (k = 10, 50): `LocalGlobal(max_steps=k, throw=False, accelerate=False, rtol=0)`,
   exactly k plain iterations, against libigl and SciPy with k iterations.
 - `arap per iteration`: (fixed-50 - fixed-10) / 40 for ours, the SciPy loop and libigl.
@@ -483,11 +484,14 @@ def group_arap(mesh: Mesh, ts: np.ndarray, table: Table, opts: argparse.Namespac
             igl.arap_precomputation(M.V0, M.F64, 2, b, data)
             igl_pre_s.append(time.perf_counter() - start)
     igl_pre = statistics.median(igl_pre_s)
+    # A frame of libigl's pipeline also needs its start: igl.lscm (of the rest mesh, 2 pins).
+    pins = np.asarray(M.pins, dtype=np.int64)
+    igl_start = baseline(lambda t: igl.lscm(M.V0, M.F64, pins, M.V0[pins]), ts)["s"]
 
     def igl_solve(k: int) -> dict[str, Any]:
         data.max_iter = k
         r = baseline(lambda t: igl.arap_solve(X0[b], data, X0), ts)
-        r["s_total"] = r["s"] + igl_pre
+        r["s_total"] = igl_start + igl_pre + r["s"]
         return r
 
     igl_k: dict[int, dict[str, Any]] = {}
@@ -555,11 +559,12 @@ def group_arap(mesh: Mesh, ts: np.ndarray, table: Table, opts: argparse.Namespac
             ours_s=o["s"],
             iters=iters,
             mem=o["mem"],
-            baseline=f"igl pre+arap_solve ({iters} it)",
+            baseline=f"igl lscm+pre+arap_solve ({iters} it)",
             base_s=r["s_total"],
             base_mem=r["mem"],
             note=(
-                f"igl pre {1e3 * igl_pre:.4g} ms (+{igl_pre_mem.plus_mib:.0f} MiB) apart; "
+                f"igl lscm {1e3 * igl_start:.4g} + pre {1e3 * igl_pre:.4g} "
+                f"(+{igl_pre_mem.plus_mib:.0f} MiB) + solve {1e3 * r['s']:.4g} ms; "
                 f"vs solve only x{o['s'] / r['s']:.3g}"
             ),
         )
@@ -1192,7 +1197,7 @@ def goals(meshes: list[Mesh], results: dict[str, Any], opts: argparse.Namespace)
             "PASS" if ok1 and ok2 else "FAIL",
             f"{m.label}: ours {1e3 * o:.4g} ms ({it} it, Anderson) vs scipy "
             f"{1e3 * sp['s']:.4g} ms ({sp['out'][1]} plain it, same rule): x{o / sp['s']:.3g} "
-            f"[{'PASS' if ok1 else 'FAIL'}]; vs igl pre+solve({it} it) "
+            f"[{'PASS' if ok1 else 'FAIL'}]; vs igl lscm+pre+solve({it} it) "
             f"{1e3 * ig['s_total']:.4g} ms: x{o / ig['s_total']:.3g} [{'PASS' if ok2 else 'FAIL'}]",
         )
 
