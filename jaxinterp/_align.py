@@ -15,9 +15,11 @@ angle. Both rules are part of the differentiable computation.
 """
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
+from ._scale import power_of_two_scale
 from ._soup import triangle_areas
 
 
@@ -27,10 +29,15 @@ def _rotate(X: Array, angle: Array) -> Array:
 
 
 def area_centroid(X: Float[Array, "V 2"], F: Int[Array, "F 3"]) -> Float[Array, " 2"]:
-    """The area-weighted centroid of the mesh `(X, F)` (its faces' signed areas as weights)."""
-    P = X[F]
+    """The area-weighted centroid of the mesh `(X, F)` (its faces' signed areas as weights).
+
+    Computed on `X / s`, `s` a power of two (`power_of_two_scale`), and scaled back: exact, and
+    free of overflow for any finite `X` (the weighted sum is of degree 3 in the coordinates).
+    """
+    s = power_of_two_scale(X).reshape(())
+    P = X[F] / s
     A = triangle_areas(P)
-    return jnp.sum(A[:, None] * P.mean(axis=1), axis=0) / jnp.sum(A)
+    return s * (jnp.sum(A[:, None] * P.mean(axis=1), axis=0) / jnp.sum(A))
 
 
 def lumped_areas(X: Float[Array, "V 2"], F: Int[Array, "F 3"]) -> Float[Array, " V"]:
@@ -42,9 +49,16 @@ def lumped_areas(X: Float[Array, "V 2"], F: Int[Array, "F 3"]) -> Float[Array, "
 def rotation_angle(
     X: Float[Array, "V 2"], V0: Float[Array, "V 2"], F: Int[Array, "F 3"], w: Float[Array, " V"]
 ) -> Float[Array, ""]:
-    """`phi(X)`: the angle of the weighted best-fit rotation of `X` relative to `V0`."""
+    r"""`phi(X)`: the angle of the weighted best-fit rotation of `X` relative to `V0`.
+
+    `phi = arg sum_i w_i conj(P_i) Q_i` with `P = V0 - c(V0)`, `Q = X - c(X)`. The sum is of
+    degree 4 in the coordinates (the weights are areas), so `P`, `Q` and `w` are first divided by
+    powers of two (`power_of_two_scale`): the angle is unchanged (exactly), and no product
+    overflows or underflows for any finite input.
+    """
     P = V0 - area_centroid(V0, F)
     Q = X - area_centroid(X, F)
+    P, Q, w = P / power_of_two_scale(P), Q / power_of_two_scale(Q), w / power_of_two_scale(w)
     re = jnp.sum(w * (P[:, 0] * Q[:, 0] + P[:, 1] * Q[:, 1]))
     im = jnp.sum(w * (P[:, 0] * Q[:, 1] - P[:, 1] * Q[:, 0]))
     return jnp.arctan2(im, re)
@@ -96,7 +110,18 @@ class Anchors(AbstractAlignment):
 def normalize_area(
     X: Float[Array, "V 2"], F: Int[Array, "F 3"], area: Float[Array, ""]
 ) -> Float[Array, "V 2"]:
-    """Scales `X` about its centroid so that its total signed area is `area` (Sec. 6.1.2)."""
+    r"""`c + sigma (X - c)`: `X` scaled about its centroid `c = c(X)` to the total signed area
+    `area` (Sec. 6.1.2), `sigma = sqrt(area / A(X))`.
+
+    When the centroid lies far from the origin compared with the scaled shape,
+    `|c| > 2^16 max |sigma (X - c)|` (a shape shrunk by many orders of magnitude, e.g. a target
+    far smaller than its source, would lose more than 16 bits against `c`, and at last vanish
+    in rounding), the centroid is moved to the origin instead: `sigma (X - c)`. A realization's
+    translation is free (the alignment rule places the frame), and every ordinary frame keeps
+    `c + sigma (X - c)` bit for bit.
+    """
     c = area_centroid(X, F)
     scale = jnp.sqrt(area / jnp.sum(triangle_areas(X[F])))
-    return c + scale * (X - c)
+    shape = scale * (X - c)
+    keep = jax.lax.stop_gradient(jnp.max(jnp.abs(c)) <= 2.0**16 * jnp.max(jnp.abs(shape)))
+    return jnp.where(keep, c + shape, shape)

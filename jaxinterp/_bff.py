@@ -34,6 +34,8 @@ callers who want it earlier). Blended lengths that break the triangle inequality
 (`equinox` error naming the first face; see `jaxinterp._intrinsic`).
 """
 
+from typing import ClassVar
+
 import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
@@ -180,6 +182,7 @@ class BFF(AbstractRealization):
     returns).
     """
 
+    blends_edge_lengths: ClassVar[bool] = True
     solver: LinearSolver = eqx.field(default_factory=tight_solver)
 
     def check(self, conn: Connectivity) -> None:

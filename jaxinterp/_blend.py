@@ -26,6 +26,8 @@ from typing import Literal, TypeAlias
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int
 
+from ._scale import power_of_two_scale
+
 Blend: TypeAlias = Literal["log", "linear", "sqrt"]
 BLENDS: tuple[str, ...] = ("log", "linear", "sqrt")
 
@@ -271,7 +273,10 @@ def face_jacobians(
     r"""The constant Jacobian of the piecewise-linear map `V0 -> V1` on every face (Sec. 4).
 
     `J_f = E1_f E0_f^{-1}`, with `E_f = [v1 - v0, v2 - v0]` the edge matrix of face `f`. The
-    pullback metric of Eq. (11) is `g_f = J_f^T J_f`.
+    pullback metric of Eq. (11) is `g_f = J_f^T J_f`. Each face's edge matrices are divided by
+    powers of two `a_f`, `b_f` (`power_of_two_scale`) first, `J_f = (E1_f / b_f) (E0_f / a_f)^{-1}
+    (b_f / a_f)`: exact, and `det E0_f` (of degree 2 in the coordinates) neither overflows nor
+    underflows for any finite input whose Jacobians are representable.
 
     **Arguments:**
 
@@ -281,7 +286,10 @@ def face_jacobians(
 
     **Returns:** the Jacobians, shape `(F, 2, 2)`.
     """
-    return affine_jacobians(face_edges(V0, F), face_edges(V1, F))
+    E0, E1 = face_edges(V0, F), face_edges(V1, F)
+    a = power_of_two_scale(E0, axis=(-2, -1))
+    b = power_of_two_scale(E1, axis=(-2, -1))
+    return affine_jacobians(E0 / a, E1 / b) * (b / a)
 
 
 def singular_values(J: Float[ArrayLike, "*F 2 2"]) -> tuple[Float[Array, "*F"], Float[Array, "*F"]]:

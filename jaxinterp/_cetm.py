@@ -40,6 +40,7 @@ Meshes with holes are supported (`u = 0` on every boundary loop).
 
 import math
 from fractions import Fraction
+from typing import ClassVar
 
 import equinox as eqx
 import jax
@@ -273,6 +274,7 @@ class CETM(AbstractRealization):
     `triangle_inequality_violations`.
     """
 
+    blends_edge_lengths: ClassVar[bool] = True
     atol: float = 1e-10
     max_steps: int = eqx.field(static=True, default=50)
     newton_solver: LinearSolver = eqx.field(default_factory=_newton_default)

@@ -6,7 +6,10 @@
 
 Exit status: 0 on success, 2 for a usage error (argparse), 1 for an input error (a missing or
 malformed file, mismatched connectivity, a flipped target face, an output that would overwrite an
-input or a non-empty output folder), reported as one line on stderr.
+input or a non-empty output folder, a mesh too large for the available memory), reported as one
+line on stderr. The memory estimate (`jaxinterp._memory`) is checked for the whole run before
+anything is computed; `JAXINTERP_MEMORY_LIMIT` sets the memory taken as available (`2G`, `512M`)
+or turns the check off (`off`).
 
 Every file is written atomically (a temporary file in the same folder, flushed, then renamed over
 the final name), so a run that is killed leaves complete files and temporary ones, never a
@@ -389,6 +392,22 @@ def _complete_frame(path: pathlib.Path, n_vertices: int, F_file):
     return np.ascontiguousarray(V, dtype=np.float64)
 
 
+def _check_run_memory(ji, n_vertices: int, n_faces: int, realize: str, T: int, batch: int):
+    """Refuses (one line, exit 1) a run whose estimated memory exceeds the available memory:
+    all `T` frames, `batch` per call (the host solver's factor cache grows across calls), with
+    the default options of `realize` on this machine. `JAXINTERP_MEMORY_LIMIT` sets the memory
+    taken as available, or turns the check off (`off`)."""
+    from ._memory import check_interpolation_memory
+    from ._realization import realization
+
+    try:
+        check_interpolation_memory(
+            n_vertices, n_faces, realization(realize), T, batch=max(1, min(batch, T))
+        )
+    except ValueError as err:
+        raise InputError(_one_line(err)) from None
+
+
 def _interpolate(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -431,6 +450,7 @@ def _interpolate(args: argparse.Namespace) -> int:
     import jaxinterp as ji
 
     V0, V1, F_file, F = _load_pair(source, target)
+    _check_run_memory(ji, V0.shape[0], F.shape[0], args.realize, T, args.batch)
     identity = _run_identity(args, ts, int(V0.shape[0]), int(F.shape[0]))
     previous = None
     if args.resume and out.is_dir():
@@ -733,7 +753,9 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=(
             "Exit status: 0 on success, 2 for a usage error, 1 for an input error (missing or"
             " malformed file, mismatched connectivity, flipped target face, an output that would"
-            " overwrite an input or a non-empty output folder without --force)."
+            " overwrite an input or a non-empty output folder without --force, a mesh too large"
+            " for the available memory; JAXINTERP_MEMORY_LIMIT=2G sets the memory taken as"
+            " available, JAXINTERP_MEMORY_LIMIT=off skips that check)."
         ),
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")

@@ -4,6 +4,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int
 
 from ._blend import face_jacobians, singular_values
+from ._scale import power_of_two_scale
 from ._soup import triangle_areas
 
 
@@ -68,5 +69,10 @@ def distortion_error(
 
 
 def flipped_faces(V: Float[ArrayLike, "V 2"], F: Int[ArrayLike, "F 3"]) -> Array:
-    """Mask `(F,)` of the faces whose signed area in `V` is not positive (flipped or collapsed)."""
-    return triangle_areas(jnp.asarray(V)[jnp.asarray(F)]) <= 0
+    """Mask `(F,)` of the faces whose signed area in `V` is not positive (flipped or collapsed).
+
+    The sign is taken of each triangle divided by a power of two (`power_of_two_scale`), so that
+    the area neither underflows to zero nor overflows for any finite `V`.
+    """
+    P = jnp.asarray(V)[jnp.asarray(F)]
+    return triangle_areas(P / power_of_two_scale(P, axis=(-2, -1))) <= 0

@@ -10,7 +10,25 @@ or, for the edge-length realizations, the blended edge lengths of Alg. 3 -> real
 is `jit`-compiled; an array of times is one `vmap`-ed computation; everything is differentiable
 with respect to `t`, `V0` and `V1` (`jax.grad` of a function that builds the interpolator from
 them, or `equinox.filter_grad` with respect to the interpolator itself).
+
+Two guards surround the computation:
+
+- *Scale.* Each frame is solved in working units, `V0 / s` and `V1 / s` with `s` a power of two
+  (`jaxinterp._scale.working_scale`: 1 for coordinates of magnitude `2^-64 .. 2^64`), and
+  multiplied back by `s`. The interpolation is scale-equivariant and the division exact, so the
+  frame is unchanged; but areas, energies and the alignment's sums (of degree up to 4 in the
+  coordinates) can no longer overflow or underflow, for any finite input.
+- *Extrapolation.* Linear and square-root blending are defined only while the blended quantity
+  `(1 - t) + t x` stays positive for every ratio `x` of the frame: `x = s^2` (linear) or `s`
+  (sqrt) for the singular values `s` of the Jacobians `J_f`, or `x = (l1/l0)^2` or `l1/l0` for
+  the edge-length realizations. That holds for `t` in [0, 1] and, beyond, in the open interval
+  `(t_min, t_max)` of `Interpolator.t_range()`, with `t_max = 1 / (1 - min x)` (when `min x < 1`)
+  and `t_min = 1 / (1 - max x)` (when `max x > 1`). A concrete `t` outside it raises `ValueError`
+  when called; a traced one raises at run time through `equinox.branched_error_if`, naming `t`,
+  the blend, the number of faces and the first face that fails.
 """
+
+from collections.abc import Sequence
 
 import equinox as eqx
 import jax
@@ -18,11 +36,14 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
+from . import _memory
 from ._align import AbstractAlignment, Anchors, Centroid
-from ._blend import Blend, blend_jacobians, check_blend, face_jacobians
+from ._blend import Blend, blend_jacobians, check_blend, face_jacobians, singular_values
 from ._connectivity import Connectivity, connectivity
+from ._intrinsic import edge_lengths
 from ._mesh import check_pair, validate_faces
 from ._realization import AbstractRealization, realization
+from ._scale import working_scale
 from ._soup import soup_triangles, triangle_areas
 
 
@@ -76,11 +97,26 @@ class Interpolator(eqx.Module):
     - `align`: the global rigid motion, `jaxinterp.Centroid()` (default: the area-weighted
       centroid moves linearly and the best-fit rotation turns by `t theta`) or
       `jaxinterp.Anchors(vertex, edge)`.
+    - `check_memory`: refuse, with `jaxinterp._memory.InsufficientMemoryError` (a `ValueError`
+      and a `MemoryError`) giving the estimate and the memory available, a mesh whose
+      interpolation would not fit in the available memory: checked when the interpolator is built
+      from concrete inputs (one frame) and when a batch of `T > 1` times is solved in one call
+      (`T` frames), before anything large is allocated (`jaxinterp._memory.estimate_memory`, a
+      rough model of the CPU process's peak memory). The environment variable
+      `JAXINTERP_MEMORY_LIMIT` sets the memory taken as available (`"2G"`, `"500M"`,
+      `"1.5e9"` bytes; default: `MemAvailable` in `/proc/meminfo`), or turns the check off
+      (`"off"`). `False` skips the check.
 
     Calling `interp(t)` gives the frame `(V, 2)` for a scalar `t`, or `(T, V, 2)` for `T` times
     in one batched computation; `interp.solve(t)` also returns the solver statistics. `t`
-    outside [0, 1] extrapolates (well defined for log blending; linear and square-root blending
-    stay valid while their blended singular values are positive).
+    outside [0, 1] extrapolates: log blending for every `t`, linear and square-root blending in
+    the open interval `interp.t_range()` (while the blended singular values, or edge lengths,
+    stay positive); outside it a concrete `t` raises `ValueError` and a traced one a run-time
+    error, both naming `t`, the blend and the first failing face.
+
+    Any finite scale of the inputs works: the frame of `(s V0, s V1)` is `s` times that of
+    `(V0, V1)` (see the module docstring; the solver statistics, e.g. energies, are those of the
+    working units `V / working_scale(V0, V1)`, the user's units for every ordinary mesh).
 
     Use float64 (`jax.config.update("jax_enable_x64", True)`) for reference precision.
     """
@@ -92,6 +128,7 @@ class Interpolator(eqx.Module):
     blend: Blend = eqx.field(static=True)
     realization: AbstractRealization
     align: AbstractAlignment
+    check_memory: bool = eqx.field(static=True)
 
     def __init__(
         self,
@@ -101,19 +138,28 @@ class Interpolator(eqx.Module):
         blend: Blend = "log",
         realize: str | AbstractRealization = "lscm",
         align: AbstractAlignment | None = None,
+        *,
+        check_memory: bool = True,
     ):
         self.blend = check_blend(blend)
         self.realization = realization(realize)
+        self.check_memory = bool(check_memory)
         if _is_traced(F):
             raise ValueError("F must be a concrete integer array (connectivity is static)")
+        if self.check_memory and not _is_traced(V0, V1) and np.ndim(V0) == np.ndim(F) == 2:
+            # From the shapes alone, before the validation allocates anything of the mesh's size.
+            _memory.check_interpolation_memory(
+                np.shape(V0)[0], np.shape(F)[0], self.realization, n_frames=1
+            )
         if _is_traced(V0, V1):
             # Under a transformation: the connectivity is checked now, the geometry at run time.
             F = validate_faces(np.asarray(F), np.shape(V0)[0])
             V0, V1 = jnp.asarray(V0, dtype=float), jnp.asarray(V1, dtype=float)
             if V0.shape != V1.shape or V0.shape[-1] != 2:
                 raise ValueError(f"V0 {V0.shape} and V1 {V1.shape} must both be (V, 2)")
-            a0 = triangle_areas(V0[F])
-            a1 = triangle_areas(V1[F])
+            s = working_scale(V0, V1)
+            a0 = triangle_areas(V0[F] / s)
+            a1 = triangle_areas(V1[F] / s)
             V1 = eqx.error_if(
                 V1,
                 jnp.any(a0 <= 0) | jnp.any(a1 <= 0),
@@ -146,6 +192,27 @@ class Interpolator(eqx.Module):
         """The soup triangles at `t` (Alg. 4, lines 1-8)."""
         return soup_triangles(self.V0, self.conn.F, self.jacobians(t))
 
+    def t_range(self) -> tuple[Float[ArrayLike, ""], Float[ArrayLike, ""]]:
+        r"""The open interval `(t_min, t_max)` of the times at which the blend is defined.
+
+        `(-inf, inf)` for log blending. For linear and square-root blending, the blended
+        quantity `(1 - t) + t x` must stay positive for every ratio `x` of the mesh (`s^2` or `s`,
+        the singular values `s` of the Jacobians `J_f`; `(l1/l0)^2` or `l1/l0` of the edges for
+        the edge-length realizations `bff` and `cetm`), so
+
+            t_max = 1 / (1 - min x)  if min x < 1, else inf;
+            t_min = 1 / (1 - max x)  if max x > 1, else -inf.
+
+        The interval contains [0, 1]. (For `bff` and `cetm` a frame inside it may still fail the
+        triangle inequality.) Python floats for a concrete interpolator, arrays under a trace.
+        """
+        if self.blend == "log":
+            return -np.inf, np.inf
+        lo, hi = _t_range(self)
+        if _is_traced(lo, hi):
+            return lo, hi
+        return float(lo), float(hi)
+
     def solve(self, t: Float[ArrayLike, "*T"], *, devices=None) -> Frame:
         """The frame(s) at `t` with solver statistics; see the class docstring.
 
@@ -153,8 +220,18 @@ class Interpolator(eqx.Module):
         of a 1-D `t` are sharded over the devices: a 1-D `jax.sharding.Mesh` over the frame axis
         and `jax.shard_map`, each device solving its share of the frames (the times are padded to
         a multiple of the device count). The result is the same as on one device.
+
+        **Raises:** `ValueError` for a `t` that is not finite, not a scalar or 1-D, or (when
+        concrete) outside `t_range()`; `InsufficientMemoryError` (a `ValueError`) when the `T`
+        frames of a 1-D `t` would not fit in memory (see `check_memory` in the class docstring).
         """
         t = _check_time(t)
+        if not _is_traced(t):
+            _check_extrapolation(self, np.asarray(t))
+        if self.check_memory and t.ndim == 1 and t.shape[0] > 1:
+            _memory.check_interpolation_memory(
+                self.conn.n_vertices, self.conn.n_faces, self.realization, n_frames=t.shape[0]
+            )
         if devices is None:
             return _solve(self, t)
         if t.ndim != 1:
@@ -165,10 +242,146 @@ class Interpolator(eqx.Module):
         return self.solve(t, devices=devices).vertices
 
 
+# ------------------------------------------------------------------------------------------------
+# Extrapolation of linear and square-root blending
+
+_QUANTITIES = {
+    ("linear", False): "the blended squared singular value (1 - t) + t s^2",
+    ("sqrt", False): "the blended singular value (1 - t) + t s",
+    ("linear", True): "the blended squared edge length (1 - t) l0^2 + t l1^2",
+    ("sqrt", True): "the blended edge length (1 - t) l0 + t l1",
+}
+
+
+def _quantity(interp: Interpolator) -> str:
+    return _QUANTITIES[interp.blend, interp.realization.blends_edge_lengths]
+
+
+def _ratios(interp: Interpolator) -> Float[Array, "F k"]:
+    """Per face, the ratios `x` whose blend `(1 - t) + t x` must stay positive (linear and sqrt).
+
+    `s1^2, s2^2` (linear) or `s1, s2` (sqrt) of the face's Jacobian for the per-face blends;
+    `(l1/l0)^2` or `l1/l0` of the face's three edges for the edge-length realizations. Call it
+    with the interpolator in working units (the ratios are scale-free; the lengths are not).
+    """
+    if interp.realization.blends_edge_lengths:
+        conn = interp.conn
+        ratio = edge_lengths(interp.V1, conn.edges) / edge_lengths(interp.V0, conn.edges)
+        x = ratio[conn.face_edges]
+    else:
+        x = jnp.stack(singular_values(interp.J), axis=-1)
+    return x**2 if interp.blend == "linear" else x
+
+
+def _face_bounds(x: Float[Array, "F k"]) -> tuple[Float[Array, " F"], Float[Array, " F"]]:
+    """Per face, `(lo, hi)`: `(1 - t) + t x > 0` for all its ratios `x` exactly when `lo < t < hi`.
+
+    `1 + t (x - 1) > 0` means `t < 1 / (1 - x)` for `x < 1` and `t > 1 / (1 - x)` for `x > 1`.
+    """
+    r = 1 / jnp.where(x == 1, 0.5, 1 - x)
+    lo = jnp.max(jnp.where(x > 1, r, -jnp.inf), axis=-1)
+    hi = jnp.min(jnp.where(x < 1, r, jnp.inf), axis=-1)
+    return lo, hi
+
+
+@eqx.filter_jit
+def _t_range(interp: Interpolator) -> tuple[Array, Array]:
+    lo, hi = _face_bounds(_ratios(_working(interp)[0]))
+    return jnp.max(lo), jnp.min(hi)
+
+
+def _check_extrapolation(interp: Interpolator, t: np.ndarray) -> None:
+    """`ValueError` naming `t`, the blend and the first failing face, for a concrete `t` outside
+    `interp.t_range()` (the interpolator concrete too; else the run-time check does it)."""
+    if interp.blend == "log" or _is_traced(interp.J, interp.V0, interp.V1):
+        return
+    ts = t.reshape(-1)
+    lo, hi = interp.t_range()
+    outside = np.flatnonzero((ts <= lo) | (ts >= hi))
+    if not outside.size:
+        return
+    x = np.asarray(_ratios(_working(interp)[0]))
+    for k in outside:
+        bad = np.flatnonzero(np.any((1 - ts[k]) + ts[k] * x <= 0, axis=-1))
+        if not bad.size:  # at the end of the interval, positive after all (rounding)
+            continue
+        name = "t" if t.ndim == 0 else f"t[{k}]"
+        more = outside.size - 1
+        others = f" (and {more} more of the {ts.size} times)" if more > 0 else ""
+        n_faces = interp.conn.n_faces
+        raise ValueError(
+            f"{name} = {ts[k]:.6g}{others} is outside ({lo:.6g}, {hi:.6g}), the range of t where"
+            f" {interp.blend} blending is valid for this mesh: at this t {_quantity(interp)} is"
+            f" <= 0 on {bad.size} of its {n_faces} faces, the first being face {int(bad[0])}."
+            " Linear and sqrt blending extrapolate only while it stays positive"
+            " (Interpolator.t_range() gives the range); blend='log' is valid for every t"
+        )
+
+
+class _ExtrapolationMessages(Sequence):
+    """The run-time error messages of `_check_time_traced`: one per index `first * CAP +
+    min(count, CAP - 1)`, built lazily (no tuple of every message)."""
+
+    CAP = 256
+
+    def __init__(self, blend: str, quantity: str, n_faces: int):
+        self.blend, self.quantity, self.n_faces = blend, quantity, int(n_faces)
+
+    def __len__(self) -> int:
+        return self.n_faces * self.CAP
+
+    def __getitem__(self, index):
+        first, count = divmod(int(index), self.CAP)
+        many = f"{count}" if count < self.CAP - 1 else f"at least {count}"
+        return (
+            f"t is outside the range of t where {self.blend} blending is valid for this mesh: at"
+            f" this t {self.quantity} is <= 0 on {many} of its {self.n_faces} faces, the first"
+            f" being face {first}. Linear and sqrt blending extrapolate only while it stays"
+            " positive (Interpolator.t_range() gives the range); blend='log' is valid for every t"
+        )
+
+    def __hash__(self):
+        return hash((type(self), self.blend, self.quantity, self.n_faces))
+
+    def __eq__(self, other):
+        return type(other) is type(self) and (other.blend, other.quantity, other.n_faces) == (
+            self.blend,
+            self.quantity,
+            self.n_faces,
+        )
+
+
+def _check_time_traced(interp: Interpolator, t: Array) -> Array:
+    """`t` with a run-time error attached when linear or sqrt blending is invalid at `t`."""
+    if interp.blend == "log":
+        return t
+    x = _ratios(interp)
+    bad = jnp.any((1 - t) + t * x <= 0, axis=-1)
+    count = jnp.sum(bad)
+    cap = _ExtrapolationMessages.CAP
+    index = jnp.argmax(bad) * cap + jnp.minimum(count, cap - 1)
+    messages = _ExtrapolationMessages(interp.blend, _quantity(interp), interp.conn.n_faces)
+    return eqx.branched_error_if(t, count > 0, index, messages)
+
+
+# ------------------------------------------------------------------------------------------------
+# Frames
+
+
+def _working(interp: Interpolator) -> tuple[Interpolator, Array]:
+    """`interp` with `V0 / s` and `V1 / s` (working units, `s = working_scale(V0, V1)`), and `s`."""
+    s = working_scale(interp.V0, interp.V1)
+    work = eqx.tree_at(lambda i: (i.V0, i.V1), interp, (interp.V0 / s, interp.V1 / s))
+    return work, s
+
+
 def _frame(interp: Interpolator, t: Array) -> Frame:
-    X, stats = interp.realization(interp, t)
-    X = interp.align(X, interp.V0, interp.V1, interp.conn.F, t)
-    return Frame(vertices=X, stats=stats)
+    """One frame: solved in working units (see the module docstring), scaled back by `s`."""
+    work, s = _working(interp)
+    t = _check_time_traced(work, t)
+    X, stats = work.realization(work, t)
+    X = work.align(X, work.V0, work.V1, work.conn.F, t)
+    return Frame(vertices=X * s, stats=stats)
 
 
 @eqx.filter_jit
@@ -216,9 +429,14 @@ def interpolate(
     blend: Blend = "log",
     realize: str | AbstractRealization = "lscm",
     align: AbstractAlignment | None = None,
+    *,
+    check_memory: bool = True,
 ) -> Float[Array, "*T V 2"]:
     """The one-off form of `Interpolator(V0, V1, F, blend, realize, align)(t)`.
 
     Differentiable with respect to `V0`, `V1` and `t` (`F` must stay concrete).
     """
-    return Interpolator(V0, V1, F, blend=blend, realize=realize, align=align)(t)
+    interp = Interpolator(
+        V0, V1, F, blend=blend, realize=realize, align=align, check_memory=check_memory
+    )
+    return interp(t)

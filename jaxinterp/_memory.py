@@ -26,8 +26,16 @@ batches of 4 and 8 frames, and 12 frames solved one after another, see `CALIBRAT
 The model is rough: it reproduces its calibration points within 20% (`tests/test_memory.py`;
 they are also the data it was fitted to), it depends on the mesh's shape only through its size,
 and with the `CG` solver (accelerators) there is no factor cache (`D = 0`) while the working
-memory of CG differs. Use it to refuse a run that cannot fit (`check_memory`), not to plan one to
-the megabyte.
+memory of CG differs (the memory of an accelerator is not modelled). Use it to refuse a run that
+cannot fit (`check_memory`), not to plan one to the megabyte.
+
+The library checks it (`check_interpolation_memory`) when an `Interpolator` is built from
+concrete inputs (one frame), when `T > 1` frames are solved in one call, and, in the command
+line, for the whole run (all frames, `--batch` per call) before the interpolator is built. The
+environment variable `JAXINTERP_MEMORY_LIMIT` overrides the memory taken as available: a size
+(`"2G"`, `"512M"`, `"64K"`: powers of 1024, an optional `B` or `iB`; or plain bytes, `"1.5e9"`)
+simulates a smaller (or larger) machine; `"off"` turns the check off. `Interpolator(...,
+check_memory=False)` turns it off for one interpolator.
 
 Measured peak RSS of a whole process (Python + JAX + jaxinterp, float64, CPU, figure outline
 meshes, Tutte target, t = 0.5): LSCM 10k faces 0.37 GB, 100k faces 0.56 GB; ARAP 10k 0.48 GB,
@@ -37,8 +45,21 @@ in one call 1.15 GB.
 
 import dataclasses
 import os
+import re
 
-__all__ = ["CALIBRATION", "InsufficientMemoryError", "check_memory", "estimate_memory"]
+__all__ = [
+    "CALIBRATION",
+    "ENV_LIMIT",
+    "InsufficientMemoryError",
+    "available_memory",
+    "check_interpolation_memory",
+    "check_memory",
+    "estimate_memory",
+    "memory_limit",
+]
+
+#: The environment variable that sets the memory taken as available, or turns the check off.
+ENV_LIMIT = "JAXINTERP_MEMORY_LIMIT"
 
 _KB = 1024
 _MB = 1024**2
@@ -170,19 +191,58 @@ def estimate_memory(
 
 
 def available_memory() -> int:
-    """The physical memory available now, in bytes: `SC_AVPHYS_PAGES * SC_PAGE_SIZE`.
+    """The physical memory available now, in bytes.
 
-    On Linux this counts free pages only, not the page cache the kernel could reclaim, so it can
-    be smaller than `MemAvailable` in `/proc/meminfo` after heavy file I/O.
+    `MemAvailable` of `/proc/meminfo` (Linux: the free memory plus the page cache and other
+    memory the kernel can reclaim without swapping); where that is missing, the free pages
+    `SC_AVPHYS_PAGES * SC_PAGE_SIZE` (which leave the reclaimable cache out, so can be much less
+    after heavy file I/O). Neither knows of a container's cgroup limit: set
+    `JAXINTERP_MEMORY_LIMIT` there.
     """
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    value, unit = line.split()[1:3]
+                    return int(value) * {"kB": 1024}.get(unit, 1)
+    except (OSError, ValueError, IndexError):
+        pass
     return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+
+
+_SIZE = re.compile(r"^\s*([0-9]*\.?[0-9]+(?:[eE][+-]?[0-9]+)?)\s*([kKmMgGtT]?)(i?[bB])?\s*$")
+
+
+def memory_limit() -> int | None:
+    """The memory `JAXINTERP_MEMORY_LIMIT` sets as available, in bytes; `None` when it is unset
+    or empty (ask the operating system: `available_memory()`), `-1` when it is `"off"` (no
+    check).
+
+    **Raises:** `ValueError` naming the variable when its value is not a size (`"2G"`, `"512M"`,
+    `"64KiB"`, `"1.5e9"`; powers of 1024) or `"off"`.
+    """
+    text = os.environ.get(ENV_LIMIT, "").strip()
+    if not text:
+        return None
+    if text.lower() in ("off", "none", "false", "no"):
+        return -1
+    m = _SIZE.match(text)
+    if m is None:
+        raise ValueError(
+            f"{ENV_LIMIT}={text!r} is not a memory size: use bytes ('1500000000', '1.5e9'), a"
+            " size with a suffix K, M, G or T (powers of 1024: '512M', '2G', '2GiB'), or 'off'"
+        )
+    factor = 1024 ** " kmgt".index((m.group(2) or " ").lower())
+    return int(float(m.group(1)) * factor)
 
 
 def _gb(x: float) -> str:
     return f"{x / 1e9:.3g} GB"
 
 
-def check_memory(estimate: int, available: int | None = None, *, what: str = "") -> None:
+def check_memory(
+    estimate: int, available: int | None = None, *, what: str = "", source: str = ""
+) -> None:
     """Raise `InsufficientMemoryError` (a `ValueError` and a `MemoryError`) when `estimate`
     bytes (from `estimate_memory`) exceed the `available` memory (default `available_memory()`).
 
@@ -191,16 +251,60 @@ def check_memory(estimate: int, available: int | None = None, *, what: str = "")
     - `estimate`: the bytes needed.
     - `available`: the bytes available; `None` asks the operating system.
     - `what`: how the message names the job, e.g. `"LSCM of 100000 faces, 16 frames"`.
+    - `source`: where `available` comes from, for the message (e.g. `"JAXINTERP_MEMORY_LIMIT=1G"`).
     """
     estimate = int(estimate)
     available = available_memory() if available is None else int(available)
     if estimate > available:
         job = f"the interpolation ({what})" if what else "the interpolation"
+        where = f" ({source})" if source else ""
         raise InsufficientMemoryError(
             f"{job} needs about {_gb(estimate)} of memory, more than the {_gb(available)}"
-            " available: solve fewer frames per call (a smaller batch), cache fewer"
+            f" available{where}: solve fewer frames per call (a smaller batch), cache fewer"
             " factorizations (solver=jaxinterp.Cholesky(cache_size=1)), or use a coarser mesh"
-            " (estimate from jaxinterp._memory.estimate_memory, a rough model)",
+            " (estimate from jaxinterp._memory.estimate_memory, a rough model; to skip the"
+            f" check, pass check_memory=False to jaxinterp.Interpolator or set {ENV_LIMIT}=off)",
             needed=estimate,
             available=available,
         )
+
+
+def check_interpolation_memory(
+    n_vertices: int,
+    n_faces: int,
+    realize="lscm",
+    n_frames: int = 1,
+    *,
+    batch: int | None = None,
+    available: int | None = None,
+) -> int | None:
+    """`check_memory(estimate_memory(...))` with the limit of `JAXINTERP_MEMORY_LIMIT`.
+
+    The memory taken as available is `available` if given, else the value of
+    `JAXINTERP_MEMORY_LIMIT`, else `available_memory()`. Nothing is checked when the variable is
+    `"off"` or when `realize` has no memory model (a realization defined outside jaxinterp);
+    sizes `estimate_memory` refuses (fewer than 3 vertices, no face) are left to the mesh checks.
+
+    **Returns:** the estimate in bytes, or `None` when nothing was checked.
+
+    **Raises:** `InsufficientMemoryError` (a `ValueError`) when the estimate exceeds the
+    available memory; `ValueError` for a malformed `JAXINTERP_MEMORY_LIMIT`.
+    """
+    source = ""
+    if available is None:
+        limit = memory_limit()
+        if limit == -1:
+            return None
+        if limit is not None:
+            available, source = limit, f"{ENV_LIMIT}={os.environ[ENV_LIMIT].strip()}"
+    try:
+        name, _, _ = _model_and_cache(realize)
+        estimate = estimate_memory(n_vertices, n_faces, realize, n_frames, batch=batch)
+    except ValueError:
+        return None
+    frames = f"{n_frames} frame{'s' if n_frames != 1 else ''}"
+    if batch is not None and batch < n_frames:
+        frames += f", {batch} per call"
+    what = f"{name} of {n_faces} faces and {n_vertices} vertices, {frames}"
+    check_memory(estimate, available, what=what, source=source)
+    return estimate

@@ -15,6 +15,8 @@ from jaxtyping import Bool, Float, Int
 
 __all__ = [
     "DEGENERATE_RTOL",
+    "MAX_COORDINATE",
+    "MIN_COORDINATE",
     "PLANAR_RTOL",
     "Mesh",
     "MeshTopology",
@@ -36,6 +38,14 @@ DEGENERATE_RTOL = 1e-12
 PLANAR_RTOL = 1e-12
 
 _SHOW = 5  # how many offending indices an error message lists
+
+#: The supported coordinates: the largest magnitude of a vertex array must lie in
+#: `[MIN_COORDINATE, MAX_COORDINATE]`. Larger coordinates leave too little room before the float64
+#: limit (1.8e308) for the frames, which rotate and extrapolate; smaller ones are subnormal
+#: numbers (below 2.2e-308), which lose precision. Inside the range every check here, and the
+#: interpolation, is scale-equivariant (see `_unit_scale`).
+MAX_COORDINATE = 1e300
+MIN_COORDINATE = 1e-300
 
 
 # ------------------------------------------------------------------------------------------------
@@ -107,6 +117,20 @@ def _degenerate(V: np.ndarray, F: np.ndarray, areas: np.ndarray) -> np.ndarray:
     return np.abs(areas) <= DEGENERATE_RTOL * _longest_edges_sq(V, F)
 
 
+def _unit_scale(V: np.ndarray) -> np.ndarray:
+    """`V / 2^k`, with `2^k` the power of two that brings its largest magnitude into `[1, 2)`.
+
+    Exact (only exponents change), so the signs of areas, the degeneracy test (a ratio of
+    areas to squared lengths) and angles are unchanged, but no product of two coordinates
+    overflows or underflows for any finite `V`.
+    """
+    m = float(np.max(np.abs(V))) if V.size else 0.0
+    if not (m > 0 and np.isfinite(m)):
+        return V
+    _, e = np.frexp(m)
+    return V / np.ldexp(1.0, int(e) - 1)
+
+
 def _polygon_area(P: np.ndarray) -> float:
     x, y = P[:, 0], P[:, 1]
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
@@ -136,11 +160,27 @@ def _check_vertices(V, name: str, what: str = "vertices") -> np.ndarray:
             f"{name}: {_plural(bad.size, 'vertex', 'vertices')} {_verb(bad.size, 'has', 'have')}"
             f" NaN or Inf coordinates: vertices {_show(bad)}"
         )
+    if V.size:
+        big = np.max(np.abs(V), axis=1)
+        largest = float(np.max(big))
+        if largest > MAX_COORDINATE:
+            far = np.flatnonzero(big > MAX_COORDINATE)
+            raise ValueError(
+                f"{name}: coordinates as large as {largest:.3g} in magnitude are beyond the"
+                f" supported range (|x| <= {MAX_COORDINATE:g}: the frames, areas and lengths of"
+                f" larger coordinates overflow float64); scale the mesh down: vertices {_show(far)}"
+            )
+        if largest < MIN_COORDINATE:
+            raise ValueError(
+                f"{name}: every coordinate is smaller than {MIN_COORDINATE:g} in magnitude (the"
+                f" largest is {largest:.3g}): below the supported range (subnormal numbers lose"
+                " precision); scale the mesh up"
+            )
     if V.shape[1] == 3:
         z = V[:, 2]
         if V.shape[0]:
             xy = V[:, :2]
-            diag = float(np.linalg.norm(np.max(xy, axis=0) - np.min(xy, axis=0)))
+            diag = float(np.hypot(*(np.max(xy, axis=0) - np.min(xy, axis=0))))
             spread = float(np.max(z) - np.min(z))
             if spread > PLANAR_RTOL * diag:
                 far = np.flatnonzero(np.abs(z - np.median(z)) > 0.5 * PLANAR_RTOL * diag)
@@ -330,6 +370,7 @@ def _same_direction(directed: np.ndarray, n_vertices: int, name: str, *, geometr
 def _orient(V: np.ndarray, F: np.ndarray, name: str) -> np.ndarray:
     """Degenerate-face check, CCW orientation and the fold checks; returns oriented int32 faces."""
     n_vertices = V.shape[0]
+    V = _unit_scale(V)  # signs, ratios and angles only: exact, and free of overflow
     areas = signed_areas(V, F)
     bad = np.flatnonzero(_degenerate(V, F, areas))
     if bad.size:
@@ -658,7 +699,8 @@ def mesh_topology(
         V = np.asarray(V, dtype=np.float64)
         if V.ndim != 2 or V.shape[0] != n_vertices or V.shape[1] < 2:
             raise ValueError(f"V must have shape ({n_vertices}, 2), got {V.shape}")
-        size = [abs(_polygon_area(V[loop, :2])) for loop in loops]
+        W = _unit_scale(V[:, :2])  # compared, not returned: exact, and free of overflow
+        size = [abs(_polygon_area(W[loop])) for loop in loops]
     else:
         size = [float(len(loop)) for loop in loops]
     order = sorted(range(len(loops)), key=lambda k: (-size[k], int(loops[k][0])))
@@ -723,8 +765,9 @@ def check_pair(
             f"{name1}: the target has {V1.shape[0]} vertices but the source {name0} has"
             f" {V0.shape[0]}; they must share vertices and faces"
         )
-    areas = signed_areas(V1, F)
-    degenerate = _degenerate(V1, F, areas)
+    W1 = _unit_scale(V1)  # signs and ratios only: exact, and free of overflow
+    areas = signed_areas(W1, F)
+    degenerate = _degenerate(W1, F, areas)
     flipped = (areas < 0) & ~degenerate
     bad = np.flatnonzero(degenerate | flipped)
     if bad.size:

@@ -7,13 +7,22 @@ interpolator's alignment rule) and a dict of per-frame statistics. The strings a
 """
 
 from collections.abc import Callable
+from typing import ClassVar
 
 import equinox as eqx
 from jaxtyping import Array, Float
 
 
 class AbstractRealization(eqx.Module):
-    """Base class of realizations; see the module docstring."""
+    """Base class of realizations; see the module docstring.
+
+    `blends_edge_lengths` (a class attribute) is True for the realizations that take the
+    edge-length blending of Alg. 3 (BFF, CETM), False for those that take the per-face blending
+    of Alg. 1/2: it tells the interpolator which quantities must stay positive when linear or
+    square-root blending extrapolates.
+    """
+
+    blends_edge_lengths: ClassVar[bool] = False
 
     def __call__(self, interp, t: Float[Array, ""]) -> tuple[Float[Array, "V 2"], dict[str, Array]]:
         raise NotImplementedError

@@ -3,10 +3,11 @@
 
 Each refused input checks the error type and that the message names the problem. Rows that
 document a limitation rather than an error (extreme scales, slivers, `EQX_ON_ERROR`) check the
-behaviour the table states, and known defects are strict `xfail`s (they fail loudly once fixed,
-so the table can be updated).
+behaviour the table states; the open defects of the table's last section are tested as they are
+(e.g. the host Cholesky's own error), so that a fix shows up as a failure and the table is updated.
 """
 
+import functools
 import json
 import os
 import pathlib
@@ -78,12 +79,30 @@ def test_nan_and_inf_in_a_file_are_refused(tmp_path, token):
         ji.load_mesh(path)
 
 
-def test_huge_finite_coordinates_are_refused_as_degenerate(tmp_path):
-    # Coordinates near the float64 limit overflow the signed areas: refused, though the message
-    # says "degenerate" rather than naming the overflow.
-    path = _write(tmp_path, "m.obj", "v 0 0\nv 1e308 0\nv 0 1e308\nf 1 2 3\n")
-    with pytest.warns(RuntimeWarning, match="overflow"):
-        with pytest.raises(ValueError, match=r"m\.obj: 1 face is degenerate"):
+@pytest.mark.parametrize(
+    "text, problem",
+    [
+        (
+            "v 0 0\nv 1e308 0\nv 0 1e308\nf 1 2 3\n",
+            r"coordinates as large as 1e\+308 in magnitude are beyond the supported range"
+            r" \(\|x\| <= 1e\+300.*vertices \[1, 2\]",
+        ),
+        (
+            "v 0 0\nv 1e-305 0\nv 0 1e-305\nf 1 2 3\n",
+            r"every coordinate is smaller than 1e-300 in magnitude \(the largest is 1e-305\)",
+        ),
+    ],
+    ids=["1e308", "1e-305"],
+)
+def test_coordinates_beyond_the_supported_range_are_refused(tmp_path, text, problem):
+    # Finite coordinates near the float64 limits: refused by name, not as "degenerate" (their
+    # areas would overflow or underflow) and without a RuntimeWarning.
+    import warnings
+
+    path = _write(tmp_path, "m.obj", text)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ValueError, match=r"m\.obj: " + problem):
             ji.load_mesh(path)
 
 
@@ -119,7 +138,10 @@ def test_missing_file_is_an_os_error(tmp_path):
     [
         (lambda: ji.CG(rtol=-1.0), "CG tolerances must be non-negative"),
         (lambda: ji.CG(max_steps=0), "CG max_steps must be at least 1, got 0"),
-        (lambda: ji.Cholesky(backend="lapack"), "backend must be 'auto', 'cholespy' or 'scipy'"),
+        (
+            lambda: ji.Cholesky(backend="lapack"),
+            "backend must be 'auto', 'qdldl', 'cholespy', 'scipy' or 'cholmod', got 'lapack'",
+        ),
         (lambda: ji.LocalGlobal(mode="asap"), "mode must be 'arap' or 'aeap', got 'asap'"),
     ],
     ids=["cg-rtol", "cg-max-steps", "cholesky-backend", "local-global-mode"],
@@ -208,20 +230,92 @@ def test_coordinates_of_1e_6_and_1e6_scale_the_frames(realize, scale):
         assert _rel(Y[k] / scale, X[k]) < 1e-10
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the default alignment's best-fit rotation sums products of 4 coordinates, which "
-    "underflow below |x| ~ 1e-75 (a wrong rotation, no error) and overflow above ~1e75 (NaN "
-    "frames, no error); normalizing the inputs avoids it",
-)
-@pytest.mark.parametrize("scale", [1e-100, 1e100])
-def test_coordinates_beyond_1e75(scale):
+REALIZATIONS = ("lscm", "arap", "aeap", "baxter", "bff", "cetm")
+
+
+@functools.cache
+def _unit_frames(realize: str) -> np.ndarray:
+    V0, V1, F = _disk_pair()
+    return np.asarray(ji.Interpolator(V0, V1, F, realize=realize)(jnp.asarray([0.0, 0.5, 1.0])))
+
+
+@pytest.mark.parametrize("realize", REALIZATIONS)
+@pytest.mark.parametrize("scale", [1e-150, 1e-100, 1e-75, 1e75, 1e100, 1e150])
+def test_coordinates_beyond_1e75(realize, scale):
+    # Every realization is scale-equivariant at any scale: the frame is solved in working units
+    # (V / 2^k) and scaled back, so no area, energy or alignment sum over- or underflows.
+    V0, V1, F = _disk_pair()
+    X = _unit_frames(realize)
+    Y = np.asarray(
+        ji.Interpolator(scale * V0, scale * V1, F, realize=realize)(jnp.asarray([0.0, 0.5, 1.0]))
+    )
+    assert np.all(np.isfinite(Y))
+    for k in range(3):
+        assert _rel(Y[k] / scale, X[k]) < 1e-10  # measured: <= 3e-12 (aeap), 1.2e-14 others
+    np.testing.assert_allclose(Y[0], scale * V0, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(Y[2], scale * V1, rtol=0, atol=1e-12 * scale)
+
+
+@pytest.mark.parametrize("exponent", [-900, -300, -70, 70, 300, 900])
+def test_power_of_two_scales_give_the_same_frame_bit_for_bit(exponent):
+    # Beyond 2^+-64 the frame is solved in working units (largest coordinate in [1, 2)): the
+    # same arrays for every power of two, so the frames agree bit for bit once scaled back, out
+    # to 2^+-900 (1e+-271; nearer the ends, entries close to 0 become subnormal).
     V0, V1, F = _disk_pair()
     ts = jnp.asarray([0.0, 0.5, 1.0])
-    X = np.asarray(ji.Interpolator(V0, V1, F)(ts))
-    Y = np.asarray(ji.Interpolator(scale * V0, scale * V1, F)(ts))
-    assert np.all(np.isfinite(Y))
-    assert _rel(Y[1] / scale, X[1]) < 1e-8
+    frames = lambda s: np.asarray(ji.Interpolator(s * V0, s * V1, F)(ts)) / s
+    np.testing.assert_array_equal(frames(2.0**exponent), frames(2.0**200))
+
+
+@pytest.mark.parametrize("scale", [1e-200, 1e200])
+def test_distortion_and_flips_at_extreme_scales(scale):
+    V0, V1, F = _disk_pair()
+    Vt = _unit_frames("lscm")[1]
+    K, D = ji.distortion(V0, Vt, F)
+    Ks, Ds = ji.distortion(scale * V0, scale * Vt, F)
+    np.testing.assert_allclose(Ks, K, rtol=1e-13)
+    np.testing.assert_allclose(Ds, D, rtol=1e-13)
+    errors = ji.distortion_error(scale * V0, scale * V1, scale * Vt, F)
+    for a, b in zip(errors, ji.distortion_error(V0, V1, Vt, F), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-13)
+    assert not np.any(np.asarray(ji.flipped_faces(scale * Vt, F)))
+    assert np.all(np.asarray(ji.flipped_faces(scale * Vt[:, ::-1], F)))  # mirrored: all flip
+
+
+def test_coordinates_beyond_the_supported_range_name_the_argument():
+    V0, V1, F = _disk_pair()
+    with pytest.raises(ValueError, match=r"^V1: coordinates as large as .* beyond the supported"):
+        ji.Interpolator(V0, 1e301 * V1, F)
+    with pytest.raises(ValueError, match=r"^V0: every coordinate is smaller than 1e-300"):
+        ji.Interpolator(1e-302 * V0, V1, F)
+
+
+def test_source_and_target_of_very_different_sizes():
+    # One working scale serves both poses, so the smaller pose's coordinates shrink by their
+    # ratio: up to 1e+-75 every realization works (probed: all six, 1e+-20 .. 1e+-75); beyond,
+    # LSCM and Baxter still do, while the others raise near the smaller end (no NaN frame).
+    V0, V1, F = _disk_pair()
+    ts = jnp.asarray([0.0, 1.0])
+    for realize in ("lscm", "arap", "bff"):
+        Y = np.asarray(ji.Interpolator(V0, 1e-60 * V1, F, realize=realize)(ts))
+        assert _rel(Y[0], V0) < 1e-10 and _rel(Y[1], 1e-60 * V1) < 1e-10
+    Y = np.asarray(ji.Interpolator(V0, 1e-100 * V1, F)(ts))
+    assert _rel(Y[0], V0) < 1e-10 and _rel(Y[1], 1e-100 * V1) < 1e-10
+    with pytest.raises(eqx.EquinoxRuntimeError, match="sparse direct solve failed"):
+        jax.block_until_ready(ji.Interpolator(V0, 1e-100 * V1, F, realize="arap")(ts))
+    # the host factorization's own error (the backend's message: "Matrix is not positive
+    # definite!" from CHOLMOD; a ValueError or a jax.errors.JaxRuntimeError, by dispatch)
+    with pytest.raises((ValueError, RuntimeError)):
+        jax.block_until_ready(ji.Interpolator(V0, 1e-100 * V1, F, realize="bff")(ts))
+
+
+def test_extreme_coordinates_under_jit():
+    # Traced V0, V1: the run-time orientation check and the frame work in working units too.
+    V0, V1, F = _disk_pair()
+    frame = eqx.filter_jit(lambda a, b: ji.interpolate(a, b, F, 0.5))
+    for scale in (1e-250, 1e250):
+        Y = np.asarray(frame(jnp.asarray(scale * V0), jnp.asarray(scale * V1)))
+        assert _rel(Y / scale, _unit_frames("lscm")[1]) < 1e-10
 
 
 # ------------------------------------------------------------------------------------------------
@@ -263,17 +357,87 @@ def test_log_edge_blending_that_breaks_the_triangle_inequality_raises(realize):
     assert np.all(np.isfinite(np.asarray(ji.Interpolator(V0, V1, F, blend="log")(0.5))))
 
 
-def test_extrapolating_linear_and_sqrt_past_their_validity_raises():
-    # The strong pair's smaller singular value is 0.21: at t = 1.5 the sqrt blend's
-    # (1 - t) + t s is negative (a flipped soup triangle), and linear blending's
-    # (1 - t) + t s^2 has no square root. Both raise, though not with a message naming t.
+def _valid_range(x: np.ndarray) -> tuple[float, float]:
+    """`(t_min, t_max)` where `(1 - t) + t x > 0` for every ratio `x`, directly: the roots
+    `t = 1 / (1 - x)` of the ratios below and above 1."""
+    x = x.ravel()
+    return float(np.max(1 / (1 - x[x > 1]))), float(np.min(1 / (1 - x[x < 1])))
+
+
+def _singular_values(V0, V1, F) -> np.ndarray:
+    E = lambda V: np.stack([V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]], axis=-1)
+    J = E(V1) @ np.linalg.inv(E(V0))
+    return np.linalg.svd(J, compute_uv=False)  # (F, 2), s1 >= s2
+
+
+@pytest.mark.parametrize("blend", ["linear", "sqrt"])
+def test_extrapolating_linear_and_sqrt_past_their_validity_names_t(blend):
+    # The strong pair's singular values run from 0.21 to 3.6: linear blending's (1 - t) + t s^2
+    # and sqrt blending's (1 - t) + t s reach 0 at t = 1 / (1 - s^2) (or 1 / (1 - s)), past 1 for
+    # the squeezed faces and below 0 for the stretched ones.
     V0, V1, F = _disk_pair(strong=True)
-    with pytest.raises(eqx.EquinoxRuntimeError, match="sparse direct solve failed"):
-        jax.block_until_ready(ji.Interpolator(V0, V1, F, blend="linear")(1.5))
-    with pytest.raises(jax.errors.JaxRuntimeError, match="Matrix is not positive definite"):
-        jax.block_until_ready(ji.Interpolator(V0, V1, F, blend="sqrt")(1.5))
+    interp = ji.Interpolator(V0, V1, F, blend=blend)
+    s = _singular_values(V0, V1, np.asarray(interp.F))
+    x = s**2 if blend == "linear" else s
+    t_min, t_max = _valid_range(x)
+    assert t_min < 0 and 1 < t_max < 1.5
+    np.testing.assert_allclose(interp.t_range(), (t_min, t_max), rtol=1e-12)
+    quantity = {
+        "linear": r"the blended squared singular value \(1 - t\) \+ t s\^2",
+        "sqrt": r"the blended singular value \(1 - t\) \+ t s",
+    }[blend]
+    for t in (t_max + 0.01, 1.5, t_min - 0.01):  # t_max + 0.01: 6 (linear) or 2 faces fail
+        faces = np.flatnonzero(np.any((1 - t) + t * x <= 0, axis=1))
+        message = (
+            rf"t = {t:.6g} is outside \({t_min:.6g}, {t_max:.6g}\), the range of t where"
+            rf" {blend} blending is valid for this mesh: at this t {quantity} is <= 0 on"
+            rf" {faces.size} of its {len(F)} faces, the first being face {faces[0]}\..*"
+            r"blend='log' is valid for every t"
+        )
+        # a concrete t: at call time, a ValueError with the value of t and the valid range
+        with pytest.raises(ValueError, match=message):
+            interp(t)
+        with pytest.raises(ValueError, match=r"t\[1\] = " + message[len("t = ") :]):
+            interp(np.array([0.5, t]))
+        # a traced t: at run time, through equinox, naming t, the blend and the first face
+        runtime = (
+            rf"t is outside the range of t where {blend} blending is valid for this mesh: at this"
+            rf" t {quantity} is <= 0 on {faces.size} of its {len(F)} faces, the first being face"
+            rf" {faces[0]}\."
+        )
+        with pytest.raises(eqx.EquinoxRuntimeError, match=runtime):
+            jax.block_until_ready(eqx.filter_jit(lambda t: interp(t))(jnp.asarray(t)))
+    # inside the range: finite frames, also past t = 1 and below 0
+    inside = jnp.asarray([t_min + 0.01, (1 + t_max) / 2])
+    assert np.all(np.isfinite(np.asarray(interp(inside))))
     # log blending extrapolates (tests/test_interpolate.py::test_log_extrapolation_is_finite)
-    assert np.all(np.isfinite(np.asarray(ji.Interpolator(V0, V1, F, blend="log")(1.5))))
+    assert ji.Interpolator(V0, V1, F, blend="log").t_range() == (-np.inf, np.inf)
+
+
+@pytest.mark.parametrize("realize", ["bff", "cetm"])
+def test_extrapolating_edge_length_blends_names_t(realize):
+    # Edge-length blending: (1 - t) l0^2 + t l1^2 (linear) must stay positive per edge.
+    V0, V1, F = _disk_pair(strong=True)
+    interp = ji.Interpolator(V0, V1, F, blend="linear", realize=realize)
+    conn = interp.conn
+    edges, face_edges = np.asarray(conn.edges), np.asarray(conn.face_edges)
+    length = lambda V: np.linalg.norm(V[edges[:, 0]] - V[edges[:, 1]], axis=1)
+    x = ((length(V1) / length(V0)) ** 2)[face_edges]
+    t_min, t_max = _valid_range(x)
+    np.testing.assert_allclose(interp.t_range(), (t_min, t_max), rtol=1e-12)
+    t = t_max + 0.1
+    faces = np.flatnonzero(np.any((1 - t) + t * x <= 0, axis=1))
+    quantity = r"the blended squared edge length \(1 - t\) l0\^2 \+ t l1\^2 is <= 0"
+    with pytest.raises(
+        ValueError, match=rf"t = {t:.6g} is outside .*{quantity} on {faces.size} of its"
+    ):
+        interp(t)
+    with pytest.raises(
+        eqx.EquinoxRuntimeError,
+        match=rf"{quantity} on {faces.size} of its {len(F)} faces, the"
+        rf" first being face {faces[0]}\.",
+    ):
+        jax.block_until_ready(eqx.filter_jit(lambda t: interp(t))(jnp.asarray(t)))
 
 
 # ------------------------------------------------------------------------------------------------

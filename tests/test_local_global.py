@@ -269,6 +269,13 @@ def _grad(realize, W, t, V0, V1):
     return [np.asarray(x) for x in g], {k: np.asarray(v) for k, v in stats.items()}
 
 
+# Central differences against the derivative. AEAP's frame is one member of a family of fixed
+# points, reached by an Anderson iteration whose safeguard accepts or rejects steps: the frame is
+# only piecewise smooth in its inputs, and its differences carry ~1e-4 of that (9.7e-5 seen on
+# V0, moving with any change of rounding), so its bound is looser.
+FD_TOL = {"arap": 1e-4, "aeap": 5e-4, "baxter": 1e-4}
+
+
 @pytest.mark.parametrize("mode", MODES)
 def test_gradients(mode):
     """Implicit-adjoint `jax.grad` against central differences and the unrolled iteration.
@@ -329,7 +336,7 @@ def test_gradients(mode):
         for k in fd:
             err = abs(ad[k] - fd[k]) / abs(fd[k])
             print(f"{mode} d/d{k}: implicit {ad[k]:+.10e}  FD {fd[k]:+.10e}  rel {err:.1e}")
-            if not err <= 1e-4:
+            if not err <= FD_TOL[mode]:
                 problems.append(f"d/d{k}: implicit {ad[k]:+.8e} vs FD {fd[k]:+.8e} (rel {err:.1e})")
     else:
         print(f"{mode} FD only: {fd}")

@@ -3,19 +3,25 @@
 
 import json
 import os
+import pathlib
 import subprocess
 import sys
 import textwrap
 
+import jax.numpy as jnp
+import meshes
 import pytest
 
 import jaxinterp as ji
 from jaxinterp._memory import (
     CALIBRATION,
+    ENV_LIMIT,
     InsufficientMemoryError,
     available_memory,
+    check_interpolation_memory,
     check_memory,
     estimate_memory,
+    memory_limit,
 )
 
 REALIZATIONS = ("lscm", "arap", "aeap", "baxter", "bff", "cetm")
@@ -79,6 +85,135 @@ def test_available_memory_is_the_free_physical_memory():
     assert isinstance(free, int) and free > 0
     assert free <= os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     check_memory(1, available=None)  # one byte always fits
+    meminfo = pathlib.Path("/proc/meminfo")
+    if meminfo.exists():  # Linux: MemAvailable (free + reclaimable), not only the free pages
+        kb = next(
+            int(line.split()[1])
+            for line in meminfo.read_text().splitlines()
+            if line.startswith("MemAvailable:")
+        )
+        assert abs(free - kb * 1024) < 0.05 * kb * 1024  # read a moment apart
+
+
+# ------------------------------------------------------------------------------------------------
+# The check wired into the library and the command line
+
+
+@pytest.mark.parametrize(
+    "value, expected",
+    [
+        ("", None),
+        ("2G", 2 * 1024**3),
+        ("512M", 512 * 1024**2),
+        ("64KiB", 64 * 1024),
+        ("10mb", 10 * 1024**2),
+        ("1.5e9", 1_500_000_000),
+        ("1500000000", 1_500_000_000),
+        ("off", -1),
+        ("OFF", -1),
+    ],
+)
+def test_memory_limit_from_the_environment(monkeypatch, value, expected):
+    monkeypatch.setenv(ENV_LIMIT, value)
+    assert memory_limit() == expected
+
+
+def test_malformed_memory_limit_is_refused(monkeypatch):
+    monkeypatch.setenv(ENV_LIMIT, "lots")
+    with pytest.raises(ValueError, match=r"JAXINTERP_MEMORY_LIMIT='lots' is not a memory size"):
+        memory_limit()
+
+
+def _pair():
+    V, F = meshes.disk(3)
+    return V, meshes.smooth_deformation(V, F), F
+
+
+def test_interpolator_refuses_a_mesh_too_large_for_the_memory(monkeypatch):
+    V0, V1, F = _pair()
+    needed = estimate_memory(len(V0), len(F), ji.LSCM())
+    monkeypatch.setenv(ENV_LIMIT, "10M")
+    with pytest.raises(InsufficientMemoryError) as info:
+        ji.Interpolator(V0, V1, F)
+    err = info.value
+    assert err.needed == needed and err.available == 10 * 1024**2
+    assert str(err).startswith(
+        f"the interpolation (lscm of {len(F)} faces and {len(V0)} vertices, 1 frame) needs about"
+        f" {needed / 1e9:.3g} GB of memory, more than the 0.0105 GB available"
+        " (JAXINTERP_MEMORY_LIMIT=10M)"
+    )
+    assert "check_memory=False" in str(err) and "JAXINTERP_MEMORY_LIMIT=off" in str(err)
+    with pytest.raises(InsufficientMemoryError):  # the one-off form too
+        ji.interpolate(V0, V1, F, 0.5)
+    # the two ways to skip the check
+    ji.Interpolator(V0, V1, F, check_memory=False)
+    monkeypatch.setenv(ENV_LIMIT, "off")
+    ji.Interpolator(V0, V1, F)
+
+
+def test_a_batch_too_large_for_the_memory_is_refused_before_solving(monkeypatch):
+    V0, V1, F = _pair()
+    one = estimate_memory(len(V0), len(F), ji.LSCM())
+    many = estimate_memory(len(V0), len(F), ji.LSCM(), 64)
+    assert many > one + 10**6
+    monkeypatch.setenv(ENV_LIMIT, str(one + 10**6))  # room for one frame, not for 64 at once
+    interp = ji.Interpolator(V0, V1, F)
+    ts = jnp.linspace(0.0, 1.0, 64)
+    with pytest.raises(
+        InsufficientMemoryError,
+        match=rf"\(lscm of {len(F)} faces and {len(V0)} vertices, 64 frames\) needs about"
+        rf" {many / 1e9:.3g} GB",
+    ):
+        interp(ts)
+    assert interp(jnp.asarray([0.25, 0.75])).shape == (2, *V0.shape)  # small batches still run
+    monkeypatch.delenv(ENV_LIMIT)
+    assert interp(ts).shape == (64, *V0.shape)  # normal runs are unaffected
+
+
+def test_check_interpolation_memory_skips_what_it_cannot_model():
+    class Custom(ji.AbstractRealization):
+        pass
+
+    assert check_interpolation_memory(100, 150, Custom(), available=1) is None
+    assert check_interpolation_memory(100, 150, "lscm", available=10**12) == estimate_memory(
+        100, 150, "lscm"
+    )
+    with pytest.raises(InsufficientMemoryError, match=r"\(bff of 150 faces and 100 vertices, 8"
+                       r" frames, 2 per call\)"):  # fmt: skip
+        check_interpolation_memory(100, 150, "bff", 8, batch=2, available=1)
+
+
+def test_cli_refuses_a_mesh_too_large_for_the_memory(tmp_path):
+    V0, V1, F = _pair()
+    ji.save_mesh(tmp_path / "a.obj", V0, F)
+    ji.save_mesh(tmp_path / "b.obj", V1, F)
+    cli = [sys.executable, "-m", "jaxinterp._cli", "interpolate", "a.obj", "b.obj", "--out", "o"]
+    env = dict(os.environ, JAXINTERP_MEMORY_LIMIT="10M")
+    proc = subprocess.run(
+        [*cli, "--frames", "16", "--realize", "arap"], cwd=tmp_path, env=env,
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, proc.stderr
+    # the whole run: 16 frames, 8 per call (the default --batch), ARAP's default options here
+    needed = estimate_memory(len(V0), len(F), "arap", 16, batch=8)
+    assert lines[0].startswith(
+        f"jaxinterp: error: the interpolation (arap of {len(F)} faces and {len(V0)} vertices, 16"
+        f" frames, 8 per call) needs about {needed / 1e9:.3g} GB of memory, more than the 0.0105"
+        " GB available (JAXINTERP_MEMORY_LIMIT=10M)"
+    )
+    assert not (tmp_path / "o").exists()  # refused before anything was written
+    # the check can be turned off; then the run completes as usual
+    env[ENV_LIMIT] = "off"
+    proc = subprocess.run(
+        [*cli, "--frames", "3", "--realize", "lscm", "--no-figures", "--no-animation"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(p.name for p in (tmp_path / "o").glob("frame_*")) == [
+        "frame_000.obj", "frame_001.obj", "frame_002.obj"
+    ]  # fmt: skip
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,58 @@
+r"""Power-of-two scales that keep products of coordinates inside the floating-point range.
+
+Every step of the interpolation is equivariant under a uniform scale `s > 0` of the inputs (the
+frame of `(s V0, s V1)` is `s` times the frame of `(V0, V1)`), but its intermediate quantities are
+not: areas scale as `s^2`, the best-fit rotation's sums as `s^4`, energies as `s^2`. In float64
+these overflow or underflow for `s` beyond about `1e+-75`. Dividing by a power of two `2^k`
+first, and multiplying the result back, is exact in floating point (only the exponents change), so
+it leaves every value in the ordinary range bit for bit and extends the range to every finite
+input.
+
+The scales are constants for differentiation (`jax.lax.stop_gradient`): since the computation
+is scale-equivariant, `f(V) = s g(V / s)` holds for every fixed `s`, and the derivative with `s`
+held fixed is the derivative of `f`.
+"""
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float
+
+#: Inputs whose largest coordinate magnitude lies in `[2^-WORKING_EXPONENT, 2^WORKING_EXPONENT)`
+#: (about `[5.4e-20, 1.8e19]`) are used as they are; the products of up to six coordinates formed
+#: along the pipeline then stay within about `1e+-115`, far from overflow and underflow.
+WORKING_EXPONENT = 64
+
+
+def power_of_two_scale(
+    x: Float[ArrayLike, "..."], axis: int | tuple[int, ...] | None = None
+) -> Float[Array, "..."]:
+    r"""The power of two `2^(e - 1)`, `max|x| = m 2^e` with `m` in `[1/2, 1)`, over `axis`.
+
+    `x / power_of_two_scale(x)` has its largest magnitude in `[1, 2)`; the division is exact.
+    Where `max|x|` is zero or not finite the scale is 1. Constant for `jax.grad`.
+
+    **Arguments:**
+
+    - `x`: an array.
+    - `axis`: the axes reduced (default all); they are kept with size 1, so that the result
+      broadcasts against `x`.
+    """
+    x = jnp.asarray(x)
+    m = jax.lax.stop_gradient(jnp.max(jnp.abs(x), axis=axis, keepdims=True))
+    ok = (m > 0) & jnp.isfinite(m)
+    _, e = jnp.frexp(jnp.where(ok, m, 1.0))
+    return jnp.where(ok, jnp.ldexp(jnp.ones_like(m), e - 1), 1.0)
+
+
+def working_scale(V0: Float[ArrayLike, "V 2"], V1: Float[ArrayLike, "V 2"]) -> Float[Array, ""]:
+    r"""The power of two `s` by which the interpolator divides `V0` and `V1` before solving.
+
+    `s = 1` when the largest coordinate magnitude `m = max(|V0|, |V1|)` lies in
+    `[2^-64, 2^64)` (every ordinary mesh: nothing changes); otherwise `s = 2^(e - 1)` with
+    `m = m' 2^e`, `m'` in `[1/2, 1)`, so that the working coordinates `V / s` have magnitudes
+    below 2. The frame is the working frame times `s`. Constant for `jax.grad`.
+    """
+    m = jax.lax.stop_gradient(jnp.maximum(jnp.max(jnp.abs(V0)), jnp.max(jnp.abs(V1))))
+    s = power_of_two_scale(m)[()]
+    lo, hi = 2.0**-WORKING_EXPONENT, 2.0**WORKING_EXPONENT
+    return jnp.where((m >= lo) & (m < hi), jnp.ones_like(s), s)
