@@ -14,7 +14,7 @@ Every row pairs one of our computations with one baseline measured in the same r
 mesh, and gives `ratio = ours / baseline` (below 1: ours is faster). The rows:
 
 - `lscm chol` / `lscm cg`: a frame of log blending + LSCM with the default solver
-  (`ji.Cholesky()`: cholespy behind `jax.pure_callback`) and with `ji.CG`, against
+  (`ji.Cholesky()`: QDLDL behind `jax.pure_callback`) and with `ji.CG`, against
   `igl.lscm(V0, F, pins, V0[pins])` (the same two pins; libigl assembles and factorizes inside
   every call) and against the SciPy pipeline of `bench_lscm.ScipyLSCM` (closed-form blend, the
   soup's corner Laplacian, the pinned 2V system factorized by `splu`, area normalization and
@@ -43,13 +43,18 @@ mesh, and gives `ratio = ours / baseline` (below 1: ours is faster). The rows:
   of 64 frames against a Python loop of 64 calls `interp(t)`; per-frame milliseconds (frames per
   second in the note); meshes up to `--batch-max-faces`. The measured times differ
   from the warm-up's and from each other's, and the factor cache is cleared before each
-  measurement, so no factorization is reused across measurements.
+  measurement, so no numeric factorization is reused across measurements (the symbolic
+  analyses of the mesh's sparsity patterns are, as in any run past its first frames).
 - `kernel log`: `ji.blend_jacobians` (jit, ahead of time) on random Jacobians, against the
   closed-form NumPy kernel and `np.linalg.svd` (`bench_blend`).
-- `profile factor/solve ...` (generated meshes): the host factorizations behind the default
-  solver, cholespy, on the matrices our frames factor (the pinned LSCM 2V system and the pinned
-  Laplacian), against SciPy's `splu` (as `ji.Cholesky(backend="scipy")` calls it, and told the
-  matrix is symmetric) and libigl's whole `lscm` / `arap_precomputation`.
+- `profile factor/solve/assemble ...` (generated meshes): the host factorizations behind the
+  default solver on the matrices our frames factor (the pinned LSCM 2V system and the pinned
+  Laplacian): QDLDL refactoring a frame's values into the analysis kept for the sparsity pattern
+  (`ours`, the steady state of a run) against QDLDL from scratch (AMD ordering, symbolic and
+  numeric), cholespy, SciPy's `splu` told the matrix is symmetric (`ji.Cholesky(backend="scipy")`),
+  libigl's whole `lscm` / `arap_precomputation`, and CHOLMOD's supernodal refactorization where
+  CVXOPT is installed (`backend="cholmod"`); `... T=8`: eight refactorizations in the host thread
+  pool against one after another; the back-substitutions of each backend; the assembly.
 - `profile host ...`: where a frame's or a gradient's time goes: the time inside the host
   callback of the default solver (factorizations, assembly, the rest: hashing, cache, solves)
   against the whole call, with the number of host solves (for a gradient, the backward ones:
@@ -60,7 +65,8 @@ mesh, and gives `ratio = ours / baseline` (below 1: ours is faster). The rows:
 
 Timing: ours are medians of `--repeats` steady-state calls (`--repeats-large` at >= 50k faces),
 blocked with `block_until_ready`, each at a different t in [0.4, 0.6] with the factor cache
-(`jaxinterp._host_solve.CACHE`) cleared first; the first call (t = 0.5: tracing, compilation and
+(`jaxinterp._host_solve.CACHE`) cleared first (numeric factorizations forgotten, symbolic analyses
+kept); the first call (t = 0.5: tracing, compilation and
 one run) is reported apart as `compile_s` = first call - steady median. Baselines are medians of
 the same number of calls after one warm-up.
 
@@ -861,7 +867,8 @@ def group_kernel(sizes: list[int], table: Table, results: dict[str, Any]) -> Non
 
 
 def group_profile(mesh: Mesh, table: Table, repeats: int) -> None:
-    """Host factorizations of one frame's matrices: cholespy vs SciPy splu vs libigl."""
+    """Host factorizations of one frame's matrices: the default backend (QDLDL, refactored into a
+    kept symbolic analysis) against QDLDL from scratch, cholespy, SciPy's splu and libigl."""
     import igl
 
     from jaxinterp import _host_solve as hs
@@ -869,18 +876,18 @@ def group_profile(mesh: Mesh, table: Table, repeats: int) -> None:
 
     M, lab, res = mesh, mesh.label, mesh.results
     interp = ji.Interpolator(M.V0, M.V1, M.F, "log", ji.LSCM())
-    L = corner_laplacian(interp.soup(0.5), M.conn)
     c = M.conn
-    args = (
-        np.asarray(L.edges),
-        np.asarray(L.weights),
-        c.n_vertices,
-        np.asarray(c.boundary),
-        np.asarray(c.boundary_next),
-        np.asarray(c.boundary_prev),
-        np.asarray(c.pins),
-    )
+    weights = [np.asarray(corner_laplacian(interp.soup(t), c).weights) for t in (0.5, 0.45)]
+    edges = np.asarray(corner_laplacian(interp.soup(0.5), c).edges)
+    pins = np.asarray(c.pins)
     reps = max(3, repeats)
+    default = hs._backend(ji.Cholesky().backend)
+    try:
+        import cvxopt  # noqa: F401 -- the optional CHOLMOD backend
+
+        extra = ["cholmod"]
+    except ImportError:
+        extra = []
 
     def med(fn: Callable[[], Any]) -> float:
         return median_time(fn, repeats=reps, warmup=1)["median_s"]
@@ -898,113 +905,111 @@ def group_profile(mesh: Mesh, table: Table, repeats: int) -> None:
         ("LSCM 2V", True, "igl.lscm (whole call)", igl_lscm),
         ("Laplacian V", False, "igl.arap_precomputation", igl_arap),
     ):
-        A = hs._assemble(*args, lscm)
-        b = np.random.default_rng(0).standard_normal(A.shape[0] if lscm else (A.shape[0], 2))
-        chol = med(lambda A=A: hs._Factor(A, "cholespy"))
-        splu = med(lambda A=A: hs._Factor(A, "scipy"))
-        # SuperLU told that the matrix is symmetric: MMD ordering of A + A^T, no pivoting.
-        splu_sym = med(
-            lambda A=A: scipy.sparse.linalg.splu(
-                A,
-                permc_spec="MMD_AT_PLUS_A",
-                diag_pivot_thresh=0.0,
-                options={"SymmetricMode": True},
-            )
+        empty = np.zeros(0, np.int32)
+        structure = (
+            (np.asarray(c.boundary), np.asarray(c.boundary_next), np.asarray(c.boundary_prev))
+            if lscm
+            else (empty, empty, empty)
         )
-        fc, fs = hs._Factor(A, "cholespy"), hs._Factor(A, "scipy")
-        chol_solve = med(lambda fc=fc, b=b: fc.solve(b))
-        splu_solve = med(lambda fs=fs, b=b: fs.solve(b))
-        prof[kind] = {
-            "cholespy": chol,
-            "splu": splu,
-            "splu_symmetric": splu_sym,
-            "igl": igl_s,
-            "n": A.shape[0],
-            "nnz": A.nnz,
+        P = hs._Pattern(edges, *structure, c.n_vertices, lscm)
+        data = [P.values(w, pins) for w in weights]
+        b = np.random.default_rng(0).standard_normal(P.size if lscm else (P.size, 2))
+        scratch = {
+            name: med(lambda cls=hs._BACKENDS[name], P=P, d=data[1]: cls(P, d))
+            for name in ["qdldl", "cholespy", "scipy", *extra]
         }
-        note = f"n {A.shape[0]}, nnz {A.nnz}"
+        # a frame's refactorization into the pattern's kept analysis (the steady state)
+        refactor = {}
+        for name in [n for n in ["qdldl", *extra] if hs._BACKENDS[n].recyclable]:
+            f = hs._BACKENDS[name](P, data[0])
+            refactor[name] = med(lambda f=f, P=P, d=data[1]: f.refactor(P, d))
+        assemble = med(lambda P=P: P.values(weights[1], pins))
+        ours = refactor.get(default, scratch[default])
+        solves = {name: hs._BACKENDS[name](P, data[1]) for name in scratch}
+        solve = {name: med(lambda f=f, b=b: f.solve(b)) for name, f in solves.items()}
+        # T = 8 refactorizations, in the thread pool against one after another
+        batch = [hs._BACKENDS[default](P, data[0]) for _ in range(8)]
+
+        def refactor_all(parallel: bool, P=P, d=data[1], batch=batch) -> None:
+            one = lambda f: f.refactor(P, d)
+            list(hs._pool().map(one, batch)) if parallel else [one(f) for f in batch]
+
+        serial = med(lambda: refactor_all(False))
+        pooled = med(lambda: refactor_all(True))
+        prof[kind] = {
+            "scratch": scratch,
+            "refactor": refactor,
+            "solve": solve,
+            "assemble": assemble,
+            "igl": igl_s,
+            "batch8_serial": serial,
+            "batch8_threads": pooled,
+            "n": P.size,
+            "nnz": P.nnz,
+        }
+        note = f"{default} refactor (symbolic analysis kept); n {P.size}, nnz {P.nnz}"
+        rows = [
+            (f"{default} from scratch", scratch[default], "ordering + symbolic + numeric"),
+            ("cholespy", scratch["cholespy"], "CHOLMOD simplicial, NESDIS ordering"),
+            ("scipy splu symmetric MMD", scratch["scipy"], "Cholesky(backend='scipy')"),
+            (igl_name, igl_s, ""),
+        ]
+        rows += [(f"{n} refactor", refactor[n], "optional backend") for n in extra if n in refactor]
+        for name, base, why in rows:
+            table.add(
+                lab,
+                f"profile factor {kind}",
+                ours_s=ours,
+                baseline=name,
+                base_s=base,
+                note=note + (f"; {why}" if why else ""),
+            )
         table.add(
             lab,
-            f"profile factor {kind}",
-            ours_s=chol,
-            baseline="scipy splu symmetric MMD",
-            base_s=splu_sym,
-            note="cholespy vs splu(permc_spec=MMD_AT_PLUS_A, SymmetricMode)",
+            f"profile factor {kind} T=8",
+            ours_s=pooled,
+            baseline="8 one after another",
+            base_s=serial,
+            note=f"{default} refactors in {hs.host_threads()} threads (the GIL released)",
         )
+        for name in [n for n in solve if n != default]:
+            table.add(
+                lab,
+                f"profile solve {kind}",
+                ours_s=solve[default],
+                baseline=f"{name} solve",
+                base_s=solve[name],
+                note=f"{default}, " + ("1 rhs" if lscm else "2 rhs"),
+            )
         table.add(
             lab,
-            f"profile factor {kind}",
-            ours_s=chol,
-            baseline="scipy splu",
-            base_s=splu,
-            note="cholespy; " + note,
-        )
-        table.add(
-            lab,
-            f"profile factor {kind}",
-            ours_s=chol,
-            baseline=igl_name,
-            base_s=igl_s,
-            note="cholespy",
-        )
-        table.add(
-            lab,
-            f"profile solve {kind}",
-            ours_s=chol_solve,
-            baseline="scipy splu solve",
-            base_s=splu_solve,
-            note="cholespy, 1 rhs" if lscm else "cholespy, 2 rhs",
+            f"profile assemble {kind}",
+            ours_s=assemble,
+            baseline=f"{default} refactor",
+            base_s=ours,
+            note="the pattern's values (one bincount) before each factorization",
         )
     res["profile"] = prof
 
 
 class HostProbe:
-    """Counts and times the host side of the default solver (`jaxinterp._host_solve`) while
-    active: calls of the callback, matrix assembly, factorizations (cholespy) and the rest
-    (hashing, cache look-up, back-substitution, copies). Patches module globals; restores them."""
+    """The host side of the default solver (`jaxinterp._host_solve.CACHE`'s statistics) while
+    active: calls of the callback, factorizations made from scratch and refactored into a kept
+    symbolic analysis, their time (matrix assembly included; summed over the threads of a
+    batch), and the rest (pattern and cache look-up, hashing, back-substitution, copies)."""
 
     def __enter__(self) -> HostProbe:
-        from jaxinterp import _host_solve as hs
-
-        self.hs = hs
-        self.calls = self.factors = 0
-        self.host_s = self.assemble_s = self.factor_s = 0.0
-        self._host, self._assemble, self._init = hs._host, hs._assemble, hs._Factor.__init__
-        probe = self
-
-        def host(*a, **k):
-            start = time.perf_counter()
-            try:
-                return probe._host(*a, **k)
-            finally:
-                probe.calls += 1
-                probe.host_s += time.perf_counter() - start
-
-        def assemble(*a, **k):
-            start = time.perf_counter()
-            try:
-                return probe._assemble(*a, **k)
-            finally:
-                probe.assemble_s += time.perf_counter() - start
-
-        def init(self_, *a, **k):
-            start = time.perf_counter()
-            try:
-                return probe._init(self_, *a, **k)
-            finally:
-                probe.factors += 1
-                probe.factor_s += time.perf_counter() - start
-
-        hs._host, hs._assemble, hs._Factor.__init__ = host, assemble, init
+        CACHE.clear()  # resets the statistics; keeps the symbolic analyses (the steady state)
         return self
 
     def __exit__(self, *exc: Any) -> None:
-        hs = self.hs
-        hs._host, hs._assemble, hs._Factor.__init__ = self._host, self._assemble, self._init
+        self.calls, self.host_s, self.factor_s = CACHE.calls, CACHE.host_s, CACHE.factor_s
+        self.analyses, self.refactors = CACHE.analyses, CACHE.refactors
+        self.factors = self.analyses + self.refactors
 
     @property
     def other_s(self) -> float:
-        return self.host_s - self.assemble_s - self.factor_s
+        return self.host_s - self.factor_s
 
 
 def probe_call(fn: Callable[[], Any], repeats: int) -> tuple[float, HostProbe]:
@@ -1040,8 +1045,8 @@ def group_host_profile(mesh: Mesh, table: Table, repeats: int) -> None:
         total, pr = probe_call(fn, max(2, repeats))
         calls[case] = pr.calls
         note = (
-            f"{pr.calls} host calls, {pr.factors} factorizations {1e3 * pr.factor_s:.4g} ms, "
-            f"assembly {1e3 * pr.assemble_s:.3g} ms, rest {1e3 * pr.other_s:.3g} ms; "
+            f"{pr.calls} host calls, {pr.factors} factorizations ({pr.refactors} refactored) "
+            f"{1e3 * pr.factor_s:.4g} ms with assembly, rest {1e3 * pr.other_s:.3g} ms; "
             f"outside host {1e3 * (total - pr.host_s):.4g} ms"
         )
         if its:

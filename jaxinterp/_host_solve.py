@@ -1,16 +1,36 @@
 """Host sparse direct solves for symmetric positive-definite systems, behind `jax.pure_callback`.
 
 The systems are given as an edge Laplacian (edges and weights), optionally coupled with the LSCM
-area term, with pinned unknowns replaced by the identity. The host assembles the matrix, factors it
-(cholespy's sparse Cholesky, or SciPy's SuperLU) and caches the factor by a hash of everything the
-matrix depends on, so repeated solves with the same matrix (Local/Global iterations, the backward
-pass of `jax.grad`) cost one back-substitution each.
+area term, with pinned unknowns replaced by the identity. Every frame of one connectivity has the
+same sparsity pattern, so the host keeps two levels of state:
+
+- a `_Pattern` per sparsity pattern (found by comparing the structure arrays, not by hashing
+  them): the CSC structure of the matrix and where each term lands in it, so that assembling a
+  frame's matrix is one `bincount`, and the recyclable factorizations of that pattern;
+- the numeric factorizations of the pattern, keyed by a hash of the matrix's values (weights and
+  pins), so repeated solves with one matrix (Local/Global iterations, the backward pass of
+  `jax.grad`) cost one back-substitution each. A call whose frames are the previous call's (the
+  iterations of Local/Global) is recognized by comparing the arrays, without hashing.
+
+With the default backend, QDLDL (an LDL^T factorization after an AMD ordering), a new matrix of a
+known pattern refactors an existing factorization numerically (`qdldl.Solver.update`): its
+ordering, elimination tree and storage are reused, which skips about half of the work at 10k
+faces. A pattern keeps at most `max(RETAIN, 2 T)` numeric factorizations (T: the most frames one
+call has asked for): beyond that the least recently used one is refactored for the new matrix.
+The frames of a batched call (`vmap_method="expand_dims"`) are factored and solved in a thread
+pool when the backend releases the GIL (QDLDL), so a batch uses every core.
 """
+
+from __future__ import annotations
 
 import atexit
 import collections
+import concurrent.futures
 import hashlib
+import os
 import threading
+import time
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -21,118 +41,546 @@ from jaxtyping import Array, Float, Int
 
 from ._linear_solve import Cholesky
 
-
-class _FactorCache:
-    """A thread-safe least-recently-used map from a matrix's hash to its factorization."""
-
-    def __init__(self) -> None:
-        self._items: collections.OrderedDict = collections.OrderedDict()
-        self._lock = threading.Lock()
-        self.hits = 0
-        self.misses = 0
-
-    def get(self, key, make, capacity: int, max_bytes: float):
-        """The cached value of `key`, or `make()`'s (a `(value, n_bytes)` pair), kept within
-        `capacity` items and `max_bytes` (the least recently used go first; the newest stays)."""
-        with self._lock:
-            if key in self._items:
-                self._items.move_to_end(key)
-                self.hits += 1
-                return self._items[key][0]
-        value, n_bytes = make()
-        with self._lock:
-            self.misses += 1
-            self._items[key] = (value, n_bytes)
-            total = sum(b for _, b in self._items.values())
-            while len(self._items) > 1 and (len(self._items) > capacity or total > max_bytes):
-                _, (_, b) = self._items.popitem(last=False)
-                total -= b
-        return value
-
-    def clear(self):
-        with self._lock:
-            self._items.clear()
-            self.hits = self.misses = 0
-
-
-CACHE = _FactorCache()
-# Free the factors before the interpreter tears down their extension module.
-atexit.register(CACHE.clear)
+#: Numeric factorizations a pattern keeps at least (more when one call asks for more frames).
+RETAIN = 8
+#: Sparsity patterns kept (each with its factorizations); the least recently used go first.
+MAX_PATTERNS = 8
+#: Matrices with fewer nonzeros are factored and solved in the calling thread (for them the
+#: thread pool's overhead exceeds its gain; measured on 2 cores).
+PARALLEL_NNZ = 20_000
 
 
 def _backend(name: str) -> str:
     if name != "auto":
         return name
-    try:
-        import cholespy  # noqa: F401
-    except ImportError:
-        return "scipy"
-    return "cholespy"
+    for module, backend in (("qdldl", "qdldl"), ("cholespy", "cholespy")):
+        try:
+            __import__(module)
+        except ImportError:
+            continue
+        return backend
+    return "scipy"
+
+
+# --------------------------------------------------------------------------------------------------
+# assembly
+
+
+def _coo_structure(edges, n, boundary, nxt, prv, lscm: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The rows and columns of the matrix's terms, in the order of `_coo_values`."""
+    i, j = edges[:, 0].astype(np.int64), edges[:, 1].astype(np.int64)
+    d = np.arange(n, dtype=np.int64)
+    r, c = np.concatenate([i, j, d]), np.concatenate([j, i, d])
+    if not lscm:
+        return r, c
+    # Unknowns interleaved (x0, y0, x1, y1, ...): H = [[L, -C], [C, L]] per vertex pair.
+    b, bn, bp = (x.astype(np.int64) for x in (boundary, nxt, prv))
+    rows = [2 * r, 2 * r + 1, 2 * b + 1, 2 * b + 1, 2 * b, 2 * b]
+    cols = [2 * c, 2 * c + 1, 2 * bn, 2 * bp, 2 * bn + 1, 2 * bp + 1]
+    return np.concatenate(rows), np.concatenate(cols)
+
+
+def _coo_values(edges, weights, n, n_boundary: int, lscm: bool) -> np.ndarray:
+    i, j = edges[:, 0], edges[:, 1]
+    diag = np.bincount(i, weights, n) + np.bincount(j, weights, n)
+    d = np.concatenate([-weights, -weights, diag])
+    if not lscm:
+        return d
+    # (C x)_b = (x_next - x_prev) / 2: rows (b, y) get +C, rows (b, x) get -C on y.
+    half = np.full(n_boundary, 0.5)
+    return np.concatenate([d, d, half, -half, -half, half])
+
+
+class _Pattern:
+    """The sparsity pattern of one system on one connectivity (LSCM 2V or Laplacian).
+
+    Pinned rows and columns keep their (zero) entries, so the pattern does not depend on the pins:
+    every frame of a connectivity has the same one.
+    """
+
+    def __init__(self, edges, boundary, nxt, prv, n: int, lscm: bool):
+        self.edges, self.boundary, self.nxt, self.prv = (
+            np.array(x) for x in (edges, boundary, nxt, prv)
+        )
+        self.n, self.lscm = n, lscm
+        self.size = size = 2 * n if lscm else n
+        r, c = _coo_structure(self.edges, n, self.boundary, self.nxt, self.prv, lscm)
+        # CSC order: by column, then row; duplicates summed into one slot.
+        uniq, slot = np.unique(c * size + r, return_inverse=True)
+        self.slot = slot.reshape(-1)
+        self.cols, self.rows = np.divmod(uniq, size)
+        self.nnz = uniq.size
+        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(self.cols, minlength=size))])
+        self.diag = np.searchsorted(uniq, np.arange(size, dtype=np.int64) * (size + 1))
+        upper = self.rows <= self.cols
+        self.upper = np.flatnonzero(upper)
+        self.upper_indices = self.rows[upper]
+        self.upper_indptr = np.concatenate(
+            [[0], np.cumsum(np.bincount(self.cols[upper], minlength=size))]
+        )
+        # numeric factorizations of this pattern: content key -> _Entry, least recent first
+        self.entries: collections.OrderedDict[bytes, _Entry] = collections.OrderedDict()
+        self.free: list[_Factor] = []  # recyclable factorizations with stale values
+        self.recent: list[_Entry] = []  # the frames of the last call (protected from eviction)
+        self.max_batch = 1
+        self.memo: dict[str, object] = {}  # per-backend constants of the pattern
+
+    def matches(self, edges, boundary, nxt, prv, n: int, lscm: bool) -> bool:
+        return (
+            n == self.n
+            and lscm == self.lscm
+            and np.array_equal(edges, self.edges)
+            and np.array_equal(boundary, self.boundary)
+            and np.array_equal(nxt, self.nxt)
+            and np.array_equal(prv, self.prv)
+        )
+
+    def values(self, weights: np.ndarray, pins: np.ndarray) -> np.ndarray:
+        """The CSC values of the pinned matrix (full, both triangles)."""
+        d = _coo_values(self.edges, weights, self.n, self.boundary.size, self.lscm)
+        data = np.bincount(self.slot, d, self.nnz)
+        pinned = np.concatenate([2 * pins, 2 * pins + 1]) if self.lscm else pins
+        mask = np.zeros(self.size, dtype=bool)
+        mask[pinned] = True
+        data[mask[self.rows] | mask[self.cols]] = 0.0
+        data[self.diag[pinned]] = 1.0
+        return data
+
+    def matrix(self, data: np.ndarray) -> scipy.sparse.csc_matrix:
+        return scipy.sparse.csc_matrix(
+            (data, self.rows.astype(np.int32), self.indptr.astype(np.int32)),
+            shape=(self.size, self.size),
+        )
+
+    def upper_matrix(self, data: np.ndarray) -> scipy.sparse.csc_matrix:
+        return scipy.sparse.csc_matrix(
+            (data[self.upper], self.upper_indices, self.upper_indptr), shape=(self.size,) * 2
+        )
+
+    @property
+    def n_entries(self) -> int:
+        return len(self.entries) + len(self.free)
+
+    @property
+    def n_bytes(self) -> int:
+        return sum(e.factor.n_bytes for e in self.entries.values()) + sum(
+            f.n_bytes for f in self.free
+        )
 
 
 def _assemble(edges, weights, n, boundary, nxt, prv, pins, lscm: bool) -> scipy.sparse.csc_matrix:
-    i, j = edges[:, 0], edges[:, 1]
-    diag = np.bincount(i, weights, n) + np.bincount(j, weights, n)
-    rows = [i, j, np.arange(n)]
-    cols = [j, i, np.arange(n)]
-    data = [-weights, -weights, diag]
-    if lscm:
-        # Unknowns interleaved (x0, y0, x1, y1, ...): H = [[L, -C], [C, L]] per vertex pair.
-        r = np.concatenate(rows)
-        c = np.concatenate(cols)
-        d = np.concatenate(data)
-        rows = [2 * r, 2 * r + 1]
-        cols = [2 * c, 2 * c + 1]
-        data = [d, d]
-        half = np.full(boundary.shape, 0.5)
-        # (C x)_b = (x_next - x_prev) / 2: rows (b, y) get +C, rows (b, x) get -C on y.
-        rows += [2 * boundary + 1, 2 * boundary + 1, 2 * boundary, 2 * boundary]
-        cols += [2 * nxt, 2 * prv, 2 * nxt + 1, 2 * prv + 1]
-        data += [half, -half, -half, half]
-        size = 2 * n
-        pinned = np.concatenate([2 * pins, 2 * pins + 1])
-    else:
-        size = n
-        pinned = pins
-    r = np.concatenate(rows)
-    c = np.concatenate(cols)
-    d = np.concatenate(data)
-    mask = np.zeros(size, dtype=bool)
-    mask[pinned] = True
-    d = np.where(mask[r] | mask[c], 0.0, d)
-    r = np.concatenate([r, pinned])
-    c = np.concatenate([c, pinned])
-    d = np.concatenate([d, np.ones(pinned.shape)])
-    return scipy.sparse.coo_matrix((d, (r, c)), shape=(size, size)).tocsc()
+    """The pinned matrix as a SciPy CSC matrix (for tests and benchmarks)."""
+    p = _Pattern(edges, boundary, nxt, prv, n, lscm)
+    return p.matrix(p.values(np.asarray(weights, dtype=np.float64), np.asarray(pins)))
+
+
+# --------------------------------------------------------------------------------------------------
+# backends
 
 
 class _Factor:
-    def __init__(self, A: scipy.sparse.csc_matrix, backend: str):
-        self.backend = backend
-        if backend == "cholespy":
-            from cholespy import CholeskySolverD, MatrixType
+    """A numeric factorization of one matrix of a pattern."""
 
-            A.sort_indices()
-            self._solver = CholeskySolverD(
-                A.shape[0],
-                A.indptr.astype(np.int32),
-                A.indices.astype(np.int32),
-                A.data.astype(np.float64),
-                MatrixType.CSC,
-            )
-        else:
-            self._lu = scipy.sparse.linalg.splu(A)
+    backend = ""
+    #: the factorization can be redone in place for new values of the same pattern
+    recyclable = False
+    #: factor and solve release the GIL (frames of a batch factor in parallel threads)
+    releases_gil = False
+    n_bytes = 0
+
+    def refactor(self, pattern: _Pattern, data: np.ndarray) -> None:
+        raise NotImplementedError
 
     def solve(self, b: np.ndarray) -> np.ndarray:
-        if self.backend == "cholespy":
-            b = np.array(b, dtype=np.float64, order="C")  # a writable copy
-            x = np.zeros_like(b)
-            self._solver.solve(b, x)
-            return x
+        raise NotImplementedError
+
+
+class _QDLDL(_Factor):
+    """QDLDL's LDL^T with AMD ordering; `refactor` reuses the ordering and elimination tree."""
+
+    backend = "qdldl"
+    recyclable = True
+    releases_gil = True
+
+    def __init__(self, pattern: _Pattern, data: np.ndarray):
+        import qdldl
+
+        self._upper = pattern.upper_matrix(data)  # its values are overwritten by `refactor`
+        try:
+            self._solver = qdldl.Solver(self._upper, upper=True)
+        except RuntimeError as err:  # a zero pivot (cholespy's message, for the same failure)
+            raise ValueError(f"Matrix is not positive definite! (QDLDL: {err})") from err
+        size, nnz = pattern.size, pattern.upper.size
+        fill = pattern.memo.get("qdldl_fill")
+        if not isinstance(fill, int):  # the factor's size is the same for the whole pattern
+            fill = pattern.memo["qdldl_fill"] = int(self._solver.factors()[0].nnz)
+        # L (values and row indices), the permuted matrix and its map, 13 vectors of size n.
+        self.n_bytes = 16 * fill + 24 * nnz + 8 * 13 * size
+
+    def refactor(self, pattern: _Pattern, data: np.ndarray) -> None:
+        np.take(data, pattern.upper, out=self._upper.data)
+        self._solver.update(self._upper, upper=True)
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        if b.ndim == 1:
+            return self._solver.solve(b)
+        cols = [self._solver.solve(np.ascontiguousarray(b[:, j])) for j in range(b.shape[1])]
+        return np.stack(cols, axis=1)
+
+
+class _Cholespy(_Factor):
+    """cholespy: CHOLMOD's simplicial Cholesky, nested-dissection ordering, from scratch."""
+
+    backend = "cholespy"
+
+    def __init__(self, pattern: _Pattern, data: np.ndarray):
+        from cholespy import CholeskySolverD, MatrixType
+
+        self._solver = CholeskySolverD(
+            pattern.size,
+            pattern.indptr.astype(np.int32),
+            pattern.rows.astype(np.int32),
+            data,
+            MatrixType.CSC,
+        )
+        # A rough size: the fill of a 2D mesh's factor is about 10 times the matrix's nonzeros.
+        self.n_bytes = 10 * 12 * pattern.nnz
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        b = np.array(b, dtype=np.float64, order="C")  # a writable copy
+        x = np.zeros_like(b)
+        self._solver.solve(b, x)
+        return x
+
+
+class _SuperLU(_Factor):
+    """SciPy's SuperLU, told that the matrix is symmetric (MMD on A + A^T, diagonal pivots)."""
+
+    backend = "scipy"
+
+    def __init__(self, pattern: _Pattern, data: np.ndarray):
+        self._lu = scipy.sparse.linalg.splu(
+            pattern.matrix(data),
+            permc_spec="MMD_AT_PLUS_A",
+            diag_pivot_thresh=0.0,
+            options={"SymmetricMode": True},
+        )
+        self.n_bytes = 10 * 12 * pattern.nnz
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
         return self._lu.solve(b)
 
 
+class _CHOLMOD(_Factor):
+    """CHOLMOD's supernodal Cholesky through CVXOPT (optional: `pip install cvxopt`, GPL)."""
+
+    backend = "cholmod"
+    recyclable = True
+
+    def __init__(self, pattern: _Pattern, data: np.ndarray):
+        from cvxopt import cholmod  # CVXOPT's default options: supernodal
+
+        A = self._lower(pattern, data)
+        self._F = cholmod.symbolic(A)
+        cholmod.numeric(A, self._F)
+        self.n_bytes = 10 * 12 * pattern.nnz
+
+    @staticmethod
+    def _lower(pattern: _Pattern, data: np.ndarray):
+        from cvxopt import spmatrix
+
+        lower = pattern.memo.get("cholmod_lower")
+        if not isinstance(lower, np.ndarray):
+            lower = pattern.memo["cholmod_lower"] = np.flatnonzero(pattern.rows >= pattern.cols)
+        rows, cols = pattern.rows[lower], pattern.cols[lower]
+        return spmatrix(data[lower], rows, cols, (pattern.size, pattern.size))
+
+    def refactor(self, pattern: _Pattern, data: np.ndarray) -> None:
+        from cvxopt import cholmod
+
+        cholmod.numeric(self._lower(pattern, data), self._F)
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        from cvxopt import cholmod, matrix
+
+        B = matrix(np.array(b, dtype=np.float64, order="F").reshape(b.shape[0], -1))
+        cholmod.solve(self._F, B)
+        return np.array(B).reshape(b.shape)
+
+
+_BACKENDS: dict[str, Callable[[_Pattern, np.ndarray], _Factor]] = {
+    "qdldl": _QDLDL,
+    "cholespy": _Cholespy,
+    "scipy": _SuperLU,
+    "cholmod": _CHOLMOD,
+}
+
+
+# --------------------------------------------------------------------------------------------------
+# the cache
+
+
+def _content_key(backend: str, weights: np.ndarray, pins: np.ndarray) -> bytes:
+    """A hash of everything a pattern's matrix depends on: the weights and the pins."""
+    h = hashlib.blake2b(backend.encode(), digest_size=20)
+    h.update(np.ascontiguousarray(weights).data)
+    h.update(np.ascontiguousarray(pins).data)
+    return h.digest()
+
+
+class _Entry:
+    __slots__ = ("factor", "key", "weights", "pins", "users")
+
+    def __init__(self, factor: _Factor, key: bytes, weights: np.ndarray, pins: np.ndarray):
+        self.factor, self.key, self.weights, self.pins = factor, key, weights, pins
+        self.users = 0  # solves in progress with this factorization
+
+
+class _FactorCache:
+    """Sparsity patterns and their numeric factorizations, thread-safe.
+
+    Statistics (cumulative until `clear`): `hits` and `misses` (frames whose factorization was
+    found or made), `analyses` (factorizations made from scratch: ordering and symbolic analysis
+    included), `refactors` (numeric refactorizations reusing a pattern's analysis), `factor_s`
+    (seconds spent factoring, summed over threads), `calls` (host calls) and `host_s` (their time).
+    """
+
+    def __init__(self) -> None:
+        self._patterns: collections.OrderedDict[int, _Pattern] = collections.OrderedDict()
+        self._lock = threading.RLock()
+        self._reset_stats()
+
+    def _reset_stats(self) -> None:
+        self.hits = self.misses = self.analyses = self.refactors = self.calls = 0
+        self.factor_s = self.host_s = 0.0
+
+    def clear(self, symbolic: bool = False) -> None:
+        """Forgets every numeric factorization (the next solve of any matrix refactors it).
+
+        Recyclable factorizations stay with their pattern, so a later matrix of that pattern is
+        refactored without a new symbolic analysis; `symbolic=True` frees those too (all
+        memory)."""
+        with self._lock:
+            for p in self._patterns.values():
+                busy = [e for e in p.entries.values() if e.users]
+                for e in p.entries.values():
+                    if not e.users and e.factor.recyclable and not symbolic:
+                        p.free.append(e.factor)
+                p.entries = collections.OrderedDict((e.key, e) for e in busy)
+                p.recent = []
+                if symbolic:
+                    p.free.clear()
+            if symbolic:
+                self._patterns = collections.OrderedDict(
+                    (k, p) for k, p in self._patterns.items() if p.entries
+                )
+            self._reset_stats()
+
+    def pattern(self, edges, boundary, nxt, prv, n: int, lscm: bool) -> _Pattern:
+        with self._lock:
+            for k, p in self._patterns.items():
+                if p.matches(edges, boundary, nxt, prv, n, lscm):
+                    self._patterns.move_to_end(k)
+                    return p
+        p = _Pattern(edges, boundary, nxt, prv, n, lscm)
+        with self._lock:
+            self._patterns[id(p)] = p
+            while len(self._patterns) > MAX_PATTERNS:
+                k = next(iter(self._patterns))
+                old = self._patterns[k]
+                if any(e.users for e in old.entries.values()):
+                    break
+                del self._patterns[k]
+        return p
+
+    @property
+    def n_factors(self) -> int:
+        return sum(p.n_entries for p in self._patterns.values())
+
+    @property
+    def n_bytes(self) -> int:
+        return sum(p.n_bytes for p in self._patterns.values())
+
+    def acquire(
+        self, p: _Pattern, backend: str, wb: np.ndarray, pb: np.ndarray, options: Cholesky
+    ) -> list[_Entry]:
+        """The factorizations of the frames `k` with weights `wb[k]` and pins `pb[k]` (made
+        where missing, in parallel threads where the backend allows), marked in use: give
+        them back with `release`."""
+        T = wb.shape[0]
+        # unbatched weights and pins under a batch of right-hand sides: one matrix for all
+        shared = T > 1 and wb.strides[0] == 0 and pb.strides[0] == 0
+        n_keys = 1 if shared else T
+        known: dict[int, bytes] = {}
+        with self._lock:
+            recent = [e for e in p.recent if e.factor.backend == backend]
+            for k in range(min(n_keys, len(recent))):
+                # the previous call's frame k (Local/Global's next iteration): no hashing
+                last = recent[k]
+                if (
+                    p.entries.get(last.key) is last
+                    and np.array_equal(last.weights, wb[k])
+                    and np.array_equal(last.pins, pb[k])
+                ):
+                    known[k] = last.key
+        keys = [
+            known[k] if k in known else _content_key(backend, wb[k], pb[k]) for k in range(n_keys)
+        ]
+        if shared:
+            keys = keys * T
+        unique = list(dict.fromkeys(keys))
+        first = {key: keys.index(key) for key in unique}
+        with self._lock:
+            p.max_batch = max(p.max_batch, len(unique))
+            found: dict[bytes, _Entry] = {}
+            jobs: list[tuple[bytes, int, _Factor | None]] = []
+            for key in unique:
+                e = p.entries.get(key)
+                if e is not None and e.factor.backend == backend:
+                    p.entries.move_to_end(key)
+                    e.users += 1
+                    found[key] = e
+                    self.hits += 1
+            keep = max(RETAIN, 2 * p.max_batch)
+            for key in unique:
+                if key in found:
+                    continue
+                self.misses += 1
+                jobs.append((key, first[key], self._recycled(p, backend, keep, len(jobs))))
+        try:
+            made = self._run(p, backend, wb, pb, jobs)
+        except BaseException:
+            with self._lock:
+                for e in found.values():
+                    e.users -= 1
+            raise
+        with self._lock:
+            for (key, k, _), factor in zip(jobs, made, strict=True):
+                e = p.entries.get(key)
+                if e is None or e.factor.backend != backend:
+                    e = _Entry(factor, key, np.array(wb[k]), np.array(pb[k]))
+                    p.entries[key] = e
+                elif factor.recyclable:  # made twice by concurrent calls
+                    p.free.append(factor)
+                e.users += 1
+                found[key] = e
+            out = [found[key] for key in keys]
+            p.recent = [found[key] for key in unique]
+            self._trim(options, p)
+        return out
+
+    def _recycled(self, p: _Pattern, backend: str, keep: int, pending: int) -> _Factor | None:
+        """A factorization of `p` to refactor for a new matrix, or None (make a new one)."""
+        cls = _BACKENDS[backend]
+        if not getattr(cls, "recyclable", False):
+            return None
+        for i, f in enumerate(p.free):
+            if f.backend == backend:
+                return p.free.pop(i)
+        if len(p.entries) + pending < keep:
+            return None
+        protected = {id(e) for e in p.recent}
+        for key, e in p.entries.items():  # least recently used first
+            if e.users == 0 and id(e) not in protected and e.factor.backend == backend:
+                del p.entries[key]
+                return e.factor
+        return None
+
+    def _run(self, p, backend, wb, pb, jobs) -> list[_Factor]:
+        cls = _BACKENDS[backend]
+
+        def make(job) -> tuple[_Factor, float, bool]:
+            _, k, factor = job
+            start = time.perf_counter()
+            data = p.values(wb[k], pb[k])
+            if factor is None:
+                factor = cls(p, data)
+                fresh = True
+            else:
+                factor.refactor(p, data)
+                fresh = False
+            return factor, time.perf_counter() - start, fresh
+
+        if len(jobs) > 1 and getattr(cls, "releases_gil", False) and p.nnz >= PARALLEL_NNZ:
+            results = list(_pool().map(make, jobs))
+        else:
+            results = [make(job) for job in jobs]
+        with self._lock:
+            for _, seconds, fresh in results:
+                self.factor_s += seconds
+                if fresh:
+                    self.analyses += 1
+                else:
+                    self.refactors += 1
+        return [f for f, _, _ in results]
+
+    def release(self, entries: list[_Entry]) -> None:
+        """Gives back the factorizations `acquire` returned (each distinct one was marked once)."""
+        with self._lock:
+            for e in {id(e): e for e in entries}.values():
+                e.users -= 1
+
+    def _trim(self, options: Cholesky, current: _Pattern) -> None:
+        """Frees factorizations until `options.cache_size` and `options.cache_bytes` hold: the
+        recyclable spares first, then the least recently used factorizations (never those in
+        use or of the latest call of their pattern)."""
+        count, size = self.n_factors, self.n_bytes
+
+        def over() -> bool:
+            return count > options.cache_size or size > options.cache_bytes
+
+        if not over():
+            return
+        order = [p for p in self._patterns.values() if p is not current] + [current]
+        for p in order:
+            while p.free and over():
+                count, size = count - 1, size - p.free.pop(0).n_bytes
+        for p in order:
+            protected = {id(e) for e in p.recent}
+            for key in list(p.entries):
+                if not over():
+                    return
+                e = p.entries[key]
+                if e.users == 0 and id(e) not in protected:
+                    del p.entries[key]
+                    count, size = count - 1, size - e.factor.n_bytes
+
+
+CACHE = _FactorCache()
+# Free the factors before the interpreter tears down their extension module.
+atexit.register(lambda: CACHE.clear(symbolic=True))
+
+_POOL: concurrent.futures.ThreadPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def host_threads() -> int:
+    """Threads that factor and solve a batch's frames: `JAXINTERP_HOST_THREADS`, else the cores."""
+    env = os.environ.get("JAXINTERP_HOST_THREADS")
+    if env:
+        return max(1, int(env))
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _pool() -> concurrent.futures.ThreadPoolExecutor:
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None:
+            _POOL = concurrent.futures.ThreadPoolExecutor(
+                max_workers=host_threads(), thread_name_prefix="jaxinterp-host"
+            )
+        return _POOL
+
+
+# --------------------------------------------------------------------------------------------------
+# the callback
+
+
 def _host(edges, weights, pins, boundary, nxt, prv, b, *, n, lscm, options: Cholesky):
+    start = time.perf_counter()
     # Under `vmap` (method "expand_dims") unbatched arguments carry leading axes of size 1.
     edges = np.asarray(edges).reshape(-1, 2)
     boundary, nxt, prv = (np.asarray(x).reshape(-1) for x in (boundary, nxt, prv))
@@ -144,24 +592,27 @@ def _host(edges, weights, pins, boundary, nxt, prv, b, *, n, lscm, options: Chol
     pb = np.broadcast_to(pins, batch + pins.shape[-1:]).reshape(-1, pins.shape[-1])
     b = np.broadcast_to(b, batch + b.shape[-2:])
     bb = b.reshape((-1,) + b.shape[-2:])
-    out = np.empty(bb.shape)
     backend = _backend(options.backend)
-    # The factor depends on the structure (edges, boundary, size, kind), weights and pins.
-    structure = edges.tobytes() + boundary.tobytes() + repr((n, lscm, backend)).encode()
-    for k in range(bb.shape[0]):
-        content = structure + wb[k].tobytes() + pb[k].tobytes()
-        key = hashlib.blake2b(content, digest_size=20).digest()
+    pattern = CACHE.pattern(edges, boundary, nxt, prv, n, lscm)
+    entries = CACHE.acquire(pattern, backend, wb, pb, options)
+    out = np.empty(bb.shape)
+    try:
 
-        def make(k=k):
-            A = _assemble(edges, wb[k], n, boundary, nxt, prv, pb[k], lscm)
-            # A rough size of the factor: the fill of a 2D mesh's Cholesky factor is about
-            # 10 times the matrix's nonzeros (measured with cholespy on our meshes).
-            return _Factor(A, backend), 10 * 12 * A.nnz
+        def solve(k: int) -> None:
+            rhs = bb[k].reshape(-1) if lscm else bb[k]
+            out[k] = entries[k].factor.solve(np.ascontiguousarray(rhs)).reshape(bb[k].shape)
 
-        factor = CACHE.get(key, make, options.cache_size, options.cache_bytes)
-        rhs = bb[k].reshape(-1) if lscm else bb[k]
-        x = factor.solve(rhs)
-        out[k] = x.reshape(bb[k].shape)
+        parallel = len(entries) > 1 and entries[0].factor.releases_gil
+        if parallel and pattern.nnz >= PARALLEL_NNZ:
+            list(_pool().map(solve, range(len(entries))))
+        else:
+            for k in range(len(entries)):
+                solve(k)
+    finally:
+        CACHE.release(entries)
+        with CACHE._lock:
+            CACHE.calls += 1
+            CACHE.host_s += time.perf_counter() - start
     return out.reshape(b.shape)
 
 

@@ -25,11 +25,12 @@ def cotangents(P: Float[Array, "F 3 2"]) -> Float[Array, "F 3"]:
     `cot(alpha_c) = <u, v> / (u x v)` with `u, v` the edges leaving corner `c`; the triangles
     must be counter-clockwise (positive area).
     """
-    u = jnp.roll(P, -1, axis=1) - P  # p_{c+1} - p_c
-    v = jnp.roll(P, 1, axis=1) - P  # p_{c-1} - p_c
-    dot = jnp.sum(u * v, axis=-1)
-    cross = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
-    return dot / cross
+    # On coordinate arrays `(F, 3)`: XLA's CPU code is much slower (30x under `vmap`) on arrays
+    # whose minor axis is the size-2 coordinate axis.
+    x, y = P[..., 0], P[..., 1]
+    ux, uy = jnp.roll(x, -1, axis=-1) - x, jnp.roll(y, -1, axis=-1) - y  # p_{c+1} - p_c
+    vx, vy = jnp.roll(x, 1, axis=-1) - x, jnp.roll(y, 1, axis=-1) - y  # p_{c-1} - p_c
+    return (ux * vx + uy * vy) / (ux * vy - uy * vx)
 
 
 def cotangents_from_lengths(lengths: Float[Array, "F 3"]) -> Float[Array, "F 3"]:

@@ -137,23 +137,35 @@ def cg_solve(
     return x, stats
 
 
+BACKENDS = ("auto", "qdldl", "cholespy", "scipy", "cholmod")
+
+
 class Cholesky(eqx.Module):
     """Options of the host sparse direct solver (the fast CPU path).
 
-    The matrix is assembled on the host and factored once (a sparse Cholesky factorization from
-    `cholespy` when it is installed, else SciPy's SuperLU), behind `jax.pure_callback`; factors are
-    cached by the matrix's contents, so the iterations of a Local/Global frame, and the backward
-    solve of `jax.grad`, reuse one factorization. Gradients stay implicit
-    (`jax.lax.custom_linear_solve`; the system is symmetric). Works under `jit` and `vmap` (frames
-    are solved one after another on the host); not on accelerators without a host round trip, so
-    `CG` is the default there.
+    The matrix is assembled on the host and factored (behind `jax.pure_callback`) by QDLDL (an
+    LDL^T factorization after an AMD ordering) unless another backend is chosen. Every frame of
+    one mesh has the same sparsity pattern: its ordering and symbolic analysis are done once, and
+    a new frame's matrix is refactored numerically into an existing factorization. Numeric
+    factorizations are cached by the matrix's values, so the iterations of a Local/Global frame,
+    and the backward solve of `jax.grad`, reuse one factorization. The frames of a batched call
+    are factored in parallel threads. Gradients stay implicit (`jax.lax.custom_linear_solve`;
+    the system is symmetric). Works under `jit` and `vmap`; not on accelerators without a host
+    round trip, so `CG` is the default there. See the README's "Linear solvers" for the
+    measurements behind the default.
 
     **Arguments:**
 
-    - `backend`: `"auto"`, `"cholespy"` or `"scipy"`.
-    - `cache_size`, `cache_bytes`: how many factorizations to keep, and roughly how much memory
-      they may take (least recently used first out). Local/Global reuses a frame's factor across
-      its iterations, so a batched call wants room for all its frames' factors.
+    - `backend`: `"auto"` (QDLDL, else cholespy, else SciPy, whichever is installed first),
+      `"qdldl"`, `"cholespy"` (CHOLMOD's simplicial Cholesky with nested-dissection ordering,
+      refactored from scratch for every matrix), `"scipy"` (SuperLU told the matrix is
+      symmetric: MMD ordering of `A + A^T`, diagonal pivots; from scratch for every matrix) or
+      `"cholmod"` (CHOLMOD's supernodal Cholesky through CVXOPT, which is not installed with
+      jaxinterp: `pip install cvxopt`, GPL-licensed; the fastest from about 30k faces up).
+    - `cache_size`, `cache_bytes`: at most how many factorizations to keep, and roughly how much
+      memory they may take (least recently used first out; the frames of the latest call of each
+      system are kept regardless). Each system keeps at most `max(8, 2 T)` factorizations (T:
+      the most frames one call has solved), refactoring the oldest one for a new matrix.
     """
 
     backend: str = eqx.field(static=True, default="auto")
@@ -161,8 +173,9 @@ class Cholesky(eqx.Module):
     cache_bytes: float = eqx.field(static=True, default=2e9)
 
     def __check_init__(self):
-        if self.backend not in ("auto", "cholespy", "scipy"):
-            raise ValueError(f"backend must be 'auto', 'cholespy' or 'scipy', got {self.backend!r}")
+        if self.backend not in BACKENDS:
+            names = ", ".join(repr(b) for b in BACKENDS[:-1])
+            raise ValueError(f"backend must be {names} or {BACKENDS[-1]!r}, got {self.backend!r}")
 
 
 LinearSolver = CG | Cholesky

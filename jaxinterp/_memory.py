@@ -8,20 +8,20 @@ process already holds (Python, JAX and jaxinterp imported: about 200 MB). It is
     A + n * (B + C * (batch - 1)) + n * D * (min(n_frames, cap) - 1),     n = max(F, 2 V),
 
 with, per realization (bytes; measured peak RSS at 10k, 30k and 100k faces, single frames,
-batches of 4 and 8 frames, and 12 frames solved one after another, see `CALIBRATION`):
+batches of 4 and 8 frames, and 4-12 frames solved one after another, see `CALIBRATION`):
 
 - `A`: the fixed cost (compiled code, XLA buffers): 160-270 MB;
 - `B`: the per-face cost of one frame (the mesh arrays, the soup, the sparse matrix and its
   factorizations): 1.4-5.2 kB per face;
 - `C`: the per-face cost of every further frame solved in the same batched (`vmap`) call;
-- `D`: the per-face size of the sparse Cholesky factors of one frame. The host solver caches
-  factorizations (`jaxinterp.Cholesky(cache_size=256)`), so each frame solved adds its factors
-  until the cache is full, *across calls*: a 256-frame run of LSCM at 100k faces keeps about
-  13 GB of factors unless `Cholesky(cache_size=...)` is made small (the factors of one frame are
-  reused within the frame, by Local/Global's iterations and by the backward pass of `grad`).
-  `cap` is the number of frames whose factors fit the cache (`cache_size` divided by the
-  factorizations per frame: 1 for LSCM and BFF, 2 for ARAP/AEAP, about 10 for CETM's Newton
-  steps; Baxter's matrix is the same for every frame, so `D = 0`).
+- `D`: the per-face size of the sparse factors one more frame keeps. The host solver caches
+  factorizations *across calls*, but each system (sparsity pattern) keeps at most
+  `max(8, 2 batch)` of them (`jaxinterp._host_solve.RETAIN`) and refactors the oldest for a new
+  frame, so `cap = min(cache_size // factorizations per frame, max(8, 2 batch))` frames' factors
+  stay (factorizations per frame: 1 for LSCM and BFF, 2 for ARAP/AEAP, about 10 for CETM, whose
+  Newton steps share one pattern and whose LSCM layout keeps one per frame; Baxter's matrix is
+  the same for every frame, so `D = 0`): a 256-frame run of LSCM at 100k faces keeps 8 frames'
+  factors, about 0.6 GB (`Cholesky(cache_size=1)` keeps one).
 
 The model is rough: it reproduces its calibration points within 20% (`tests/test_memory.py`;
 they are also the data it was fitted to), it depends on the mesh's shape only through its size,
@@ -74,42 +74,45 @@ class _Model:
     factorizations_per_frame: int
 
 
-# Fitted to CALIBRATION (rounded up a little).
+# Fitted to CALIBRATION (relative least squares, rounded up a little; C of Baxter, BFF and CETM,
+# which have no batched calibration point, from LSCM).
 _MODELS = {
-    "lscm": _Model(165e6, 2060, 300, 550, 1),
-    "arap": _Model(265e6, 2780, 640, 845, 2),
-    "aeap": _Model(265e6, 2780, 640, 845, 2),
-    "baxter": _Model(185e6, 1725, 300, 0, 1),
-    "bff": _Model(210e6, 1400, 300, 260, 1),
-    "cetm": _Model(225e6, 5175, 1000, 2600, 10),
+    "lscm": _Model(175e6, 2200, 300, 800, 1),
+    "arap": _Model(285e6, 2300, 950, 1200, 2),
+    "aeap": _Model(285e6, 2300, 950, 1200, 2),
+    "baxter": _Model(195e6, 1060, 300, 0, 1),
+    "bff": _Model(235e6, 940, 300, 375, 1),
+    "cetm": _Model(255e6, 5400, 1000, 680, 10),
 }
 
 #: The measurements the model is fitted to: `(realize, n_vertices, n_faces, n_frames, batch,
 #: growth of the peak RSS in bytes)`. `n_frames > batch` means frames solved one call after
-#: another (`batch` frames per call) with the same interpolator.
+#: another (`batch` frames per call) with the same interpolator. Measured with the QDLDL host
+#: solver, each in a fresh process (growth of `VmHWM` from after the imports and the mesh to
+#: after the frames; frames at t evenly spaced in [0.3, 0.7], t = 0.5 for one frame).
 CALIBRATION: tuple[tuple[str, int, int, int, int, int], ...] = (
-    ("lscm", 5255, 10084, 1, 1, 180044 * _KB),
-    ("lscm", 15365, 29993, 1, 1, 213876 * _KB),
-    ("lscm", 51117, 100890, 1, 1, 362632 * _KB),
-    ("lscm", 5255, 10084, 8, 8, 245528 * _KB),
-    ("lscm", 51117, 100890, 4, 4, 610280 * _KB),
-    ("lscm", 51117, 100890, 8, 8, 949268 * _KB),
-    ("lscm", 51117, 100890, 12, 1, (1129 - 196) * _MB),
-    ("arap", 5255, 10084, 1, 1, 285596 * _KB),
-    ("arap", 15365, 29993, 1, 1, 293924 * _KB),
-    ("arap", 51117, 100890, 1, 1, 531860 * _KB),
-    ("arap", 5255, 10084, 8, 8, 396420 * _KB),
-    ("arap", 51117, 100890, 4, 4, 969696 * _KB),
-    ("arap", 51117, 100890, 5, 1, (1011 - 196) * _MB),
-    ("baxter", 5255, 10084, 1, 1, 197548 * _KB),
-    ("baxter", 51117, 100890, 1, 1, 350388 * _KB),
-    ("baxter", 51117, 100890, 5, 1, (548 - 196) * _MB),
-    ("bff", 5255, 10084, 1, 1, 216512 * _KB),
-    ("bff", 51117, 100890, 1, 1, 340588 * _KB),
-    ("bff", 51117, 100890, 4, 1, (632 - 196) * _MB),
-    ("cetm", 5255, 10084, 1, 1, 270360 * _KB),
-    ("cetm", 51117, 100890, 1, 1, 729056 * _KB),
-    ("cetm", 51117, 100890, 4, 1, (1477 - 196) * _MB),
+    ("lscm", 5255, 10084, 1, 1, 188932 * _KB),
+    ("lscm", 15365, 29993, 1, 1, 239868 * _KB),
+    ("lscm", 51117, 100890, 1, 1, 388264 * _KB),
+    ("lscm", 5255, 10084, 8, 8, 270880 * _KB),
+    ("lscm", 51117, 100890, 4, 4, 696636 * _KB),
+    ("lscm", 51117, 100890, 8, 8, 1129732 * _KB),
+    ("lscm", 51117, 100890, 12, 1, 936192 * _KB),
+    ("arap", 5255, 10084, 1, 1, 309736 * _KB),
+    ("arap", 15365, 29993, 1, 1, 348772 * _KB),
+    ("arap", 51117, 100890, 1, 1, 499376 * _KB),
+    ("arap", 5255, 10084, 8, 8, 434228 * _KB),
+    ("arap", 51117, 100890, 4, 4, 1177080 * _KB),
+    ("arap", 51117, 100890, 5, 1, 981128 * _KB),
+    ("baxter", 5255, 10084, 1, 1, 199452 * _KB),
+    ("baxter", 51117, 100890, 1, 1, 293908 * _KB),
+    ("baxter", 51117, 100890, 5, 1, 288948 * _KB),
+    ("bff", 5255, 10084, 1, 1, 237080 * _KB),
+    ("bff", 51117, 100890, 1, 1, 320528 * _KB),
+    ("bff", 51117, 100890, 4, 1, 431432 * _KB),
+    ("cetm", 5255, 10084, 1, 1, 302992 * _KB),
+    ("cetm", 51117, 100890, 1, 1, 783548 * _KB),
+    ("cetm", 51117, 100890, 4, 1, 984436 * _KB),
 )
 
 
@@ -183,7 +186,9 @@ def estimate_memory(
     if cache is None:
         cached_frames, factors = 1, 0.0  # CG: no factorizations kept
     else:
-        cap = max(1, cache // m.factorizations_per_frame)
+        from ._host_solve import RETAIN  # a pattern keeps max(RETAIN, 2 batch) factorizations
+
+        cap = max(1, min(cache // m.factorizations_per_frame, max(RETAIN, 2 * batch)))
         cached_frames, factors = min(n_frames, cap), m.factors
     total = m.fixed + n * (m.per_face + m.per_batched_frame * (batch - 1))
     total += n * factors * (cached_frames - 1)

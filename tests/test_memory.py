@@ -47,10 +47,12 @@ def test_grows_with_the_mesh_and_the_frames(realize):
     )
 
 
-def test_the_factor_cache_dominates_long_runs():
-    # 256 frames of LSCM at 100k faces, one at a time: the cache keeps every frame's factors.
+def test_the_factor_cache_is_bounded_in_long_runs():
+    # 256 frames of LSCM at 100k faces, one at a time: the host keeps the factors of the last 8
+    # (jaxinterp._host_solve.RETAIN per sparsity pattern), refactoring the oldest for a new frame.
     long_run = estimate_memory(51_117, 100_890, "lscm", 256, batch=1)
-    assert long_run > 10e9
+    assert long_run == estimate_memory(51_117, 100_890, "lscm", 8, batch=1)
+    assert estimate_memory(51_117, 100_890, "lscm", 4, batch=1) < long_run < 1.5e9
     one_factor = ji.LSCM(solver=ji.Cholesky(cache_size=1))
     assert estimate_memory(51_117, 100_890, one_factor, 256, batch=1) < 0.5e9
     # CG keeps no factorizations

@@ -1,0 +1,305 @@
+"""The host sparse direct solver (`jaxinterp._host_solve`): its backends against SciPy's direct
+solve, the reuse of a sparsity pattern's symbolic analysis, the detection of a changed pattern,
+implicit gradients through `jax.lax.custom_linear_solve`, and the batched path (frames factored
+in parallel threads) against one frame at a time."""
+
+import importlib.util
+
+import jax
+import jax.numpy as jnp
+import meshes
+import numpy as np
+import pytest
+import scipy.sparse.linalg
+
+import jaxinterp as ji
+from jaxinterp import _host_solve as hs
+from jaxinterp._laplacian import solve_pinned
+from jaxinterp._lscm import corner_laplacian, lscm
+
+BACKENDS = ["qdldl", "cholespy", "scipy"] + (
+    ["cholmod"] if importlib.util.find_spec("cvxopt") else []
+)
+
+
+@pytest.fixture(autouse=True)
+def fresh_cache():
+    hs.CACHE.clear(symbolic=True)
+    yield
+    hs.CACHE.clear(symbolic=True)
+
+
+@pytest.fixture(scope="module")
+def blob():
+    """A ~600-face mesh, its interpolator and the corner Laplacians of two frames."""
+    m = ji.demo_mesh("blob", n_faces=600)
+    V0, F = np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int32)
+    interp = ji.Interpolator(V0, ji.deform.tutte(V0, F), F, "log", ji.LSCM(solver=ji.CG()))
+    laplacians = [corner_laplacian(interp.soup(t), interp.conn) for t in (0.5, 0.45)]
+    return interp, laplacians
+
+
+def _args(L, conn, lscm: bool):
+    """The host callback's arguments for the pinned system of `L`."""
+    return dict(
+        edges=np.asarray(L.edges),
+        boundary=np.asarray(conn.boundary) if lscm else np.zeros(0, np.int32),
+        nxt=np.asarray(conn.boundary_next) if lscm else np.zeros(0, np.int32),
+        prv=np.asarray(conn.boundary_prev) if lscm else np.zeros(0, np.int32),
+        n=conn.n_vertices,
+        lscm=lscm,
+    )
+
+
+def _host(L, conn, lscm, b, backend="qdldl", weights=None, **options):
+    a = _args(L, conn, lscm)
+    w = np.asarray(L.weights) if weights is None else weights
+    pins = np.asarray(conn.pins)
+    chol = ji.Cholesky(backend=backend, **options)
+    return hs._host(
+        a["edges"], w, pins, a["boundary"], a["nxt"], a["prv"], b, n=a["n"], lscm=lscm,
+        options=chol,
+    )  # fmt: skip
+
+
+def _reference(L, conn, lscm, b, weights=None):
+    a = _args(L, conn, lscm)
+    w = np.asarray(L.weights) if weights is None else weights
+    A = hs._assemble(
+        a["edges"], w, a["n"], a["boundary"], a["nxt"], a["prv"], np.asarray(conn.pins), lscm
+    )
+    x = scipy.sparse.linalg.spsolve(A, b.reshape(A.shape[0], -1))
+    return np.asarray(x).reshape(b.shape), A
+
+
+@pytest.mark.parametrize("lscm", [True, False], ids=["lscm-2v", "laplacian"])
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_backend_equals_scipy_direct_solve(blob, backend, lscm, rng):
+    interp, (L, _) = blob
+    conn = interp.conn
+    b = rng.standard_normal((conn.n_vertices, 2))
+    x = _host(L, conn, lscm, b, backend)
+    ref, A = _reference(L, conn, lscm, b)
+    assert np.max(np.abs(x - ref)) <= 1e-10 * np.max(np.abs(ref))
+    # the assembled matrix is the one the JAX side applies (symmetric, pinned rows identity)
+    assert abs(A - A.T).max() == 0
+
+
+def test_assembly_matches_the_matrix_free_operator(blob, rng):
+    interp, (L, _) = blob
+    conn = interp.conn
+    a = _args(L, conn, True)
+    A = hs._assemble(
+        a["edges"], np.asarray(L.weights), a["n"], a["boundary"], a["nxt"], a["prv"],
+        np.asarray(conn.pins), True,
+    )  # fmt: skip
+    u = rng.standard_normal((conn.n_vertices, 2))
+    free = np.ones((conn.n_vertices, 1))
+    free[np.asarray(conn.pins)] = 0
+    from jaxinterp._lscm import _hessian_mv
+
+    expected = free * np.asarray(_hessian_mv(jnp.asarray(free * u), L, conn)) + (1 - free) * u
+    np.testing.assert_allclose((A @ u.reshape(-1)).reshape(-1, 2), expected, atol=1e-12)
+
+
+@pytest.mark.parametrize("lscm", [True, False], ids=["lscm-2v", "laplacian"])
+def test_pattern_reuse_equals_a_fresh_factorization(blob, lscm, rng):
+    interp, (L1, L2) = blob
+    conn = interp.conn
+    b = rng.standard_normal((conn.n_vertices, 2))
+    _host(L1, conn, lscm, b)
+    assert (hs.CACHE.analyses, hs.CACHE.refactors) == (1, 0)
+    hs.CACHE.clear()  # forget the numeric factorization, keep the symbolic analysis
+    x = _host(L2, conn, lscm, b)
+    assert (hs.CACHE.analyses, hs.CACHE.refactors) == (0, 1)
+    # a fresh factorization of the same matrix, from scratch
+    pattern = hs._Pattern(**_args(L2, conn, lscm))
+    data = pattern.values(np.asarray(L2.weights, np.float64), np.asarray(conn.pins))
+    fresh = hs._QDLDL(pattern, data)
+    rhs = b.reshape(-1) if lscm else b
+    y = fresh.solve(np.ascontiguousarray(rhs)).reshape(b.shape)
+    assert np.max(np.abs(x - y)) <= 1e-12 * np.max(np.abs(y))
+    ref, _ = _reference(L2, conn, lscm, b)
+    assert np.max(np.abs(x - ref)) <= 1e-10 * np.max(np.abs(ref))
+
+
+def test_sequential_frames_recycle_old_factorizations(blob, rng):
+    interp, (L, _) = blob
+    conn = interp.conn
+    b = rng.standard_normal((conn.n_vertices, 2))
+    w0 = np.asarray(L.weights)
+    for k in range(hs.RETAIN + 4):
+        w = w0 * (1 + 0.01 * k)
+        x = _host(L, conn, False, b, weights=w)
+        ref, _ = _reference(L, conn, False, b, weights=w)
+        assert np.max(np.abs(x - ref)) <= 1e-10 * np.max(np.abs(ref))
+    # RETAIN factorizations made from scratch, the later frames refactored into the oldest
+    assert hs.CACHE.analyses == hs.RETAIN and hs.CACHE.refactors == 4
+    assert hs.CACHE.n_factors == hs.RETAIN
+    # the most recent frames are still cached: solving one again is a hit
+    hits = hs.CACHE.hits
+    _host(L, conn, False, b, weights=w0 * (1 + 0.01 * (hs.RETAIN + 3)))
+    assert hs.CACHE.hits == hits + 1
+
+
+def test_changed_pattern_is_detected(rng):
+    # Two grids with the same numbers of vertices, edges and faces: one diagonal flipped.
+    V, F = meshes.grid(5)
+    F2 = F.copy()
+    a, b = F2[0], F2[1]  # the two triangles of the first square
+    quad = list(dict.fromkeys(np.concatenate([a, b]).tolist()))
+    assert len(quad) == 4
+    shared = np.intersect1d(a, b)
+    others = np.setdiff1d(quad, shared)
+    # re-triangulate the square along the other diagonal, keeping the orientation
+    t1, t2 = (
+        np.array([others[0], others[1], shared[0]]),
+        np.array([others[1], others[0], shared[1]]),
+    )
+    for t in (t1, t2):
+        (x1, y1), (x2, y2) = V[t[1]] - V[t[0]], V[t[2]] - V[t[0]]
+        if x1 * y2 - x2 * y1 < 0:
+            t[[1, 2]] = t[[2, 1]]
+    F2[0], F2[1] = t1, t2
+    frames = []
+    for faces in (F, F2):
+        interp = ji.Interpolator(V, meshes.smooth_deformation(V, faces), faces, "log", "lscm")
+        L = corner_laplacian(interp.soup(0.5), interp.conn)
+        frames.append((interp.conn, L))
+    (c1, L1), (c2, L2) = frames
+    assert L1.edges.shape == L2.edges.shape and not np.array_equal(L1.edges, L2.edges)
+    b = rng.standard_normal((c1.n_vertices, 2))
+    # the same weights on both structures: only the pattern tells the two matrices apart
+    w = np.asarray(L1.weights)
+    for conn, L in ((c1, L1), (c2, L2), (c1, L1)):
+        x = _host(L, conn, False, b, weights=w)
+        ref, _ = _reference(L, conn, False, b, weights=w)
+        assert np.max(np.abs(x - ref)) <= 1e-10 * np.max(np.abs(ref))
+    assert len(hs.CACHE._patterns) == 2
+    assert hs.CACHE.analyses == 2 and hs.CACHE.hits == 1  # the third solve reuses the first
+
+
+@pytest.mark.parametrize("backend", ["qdldl", "scipy"])
+def test_gradients_match_finite_differences(blob, backend, rng):
+    interp, (L, _) = blob
+    conn = interp.conn
+    chol = ji.Cholesky(backend=backend)
+    rhs = jnp.asarray(rng.standard_normal((conn.n_vertices, 2)))
+    W = jnp.asarray(rng.standard_normal((conn.n_vertices, 2)))
+    pins = conn.pins
+    positions = jnp.asarray(interp.V0)[pins] + 0.1
+
+    def loss_laplacian(w, r):
+        x, _ = solve_pinned(type(L)(L.edges, w, L.n_vertices), pins, r, options=chol)
+        return jnp.sum(W * x)
+
+    def loss_lscm(w, p):
+        x, _ = lscm(type(L)(L.edges, w, L.n_vertices), conn, pins, p, options=chol)
+        return jnp.sum(W * x)
+
+    w0 = L.weights
+    dw = jnp.asarray(rng.standard_normal(w0.shape)) * w0 * 1e-1
+    for loss, other, d_other in (
+        (loss_laplacian, rhs, jnp.asarray(rng.standard_normal(rhs.shape))),
+        (loss_lscm, positions, jnp.asarray(rng.standard_normal(positions.shape))),
+    ):
+        f = jax.jit(loss)
+        g_w, g_o = jax.jit(jax.grad(loss, argnums=(0, 1)))(w0, other)
+        eps = 1e-6
+        fd = f(w0 + eps * dw, other + eps * d_other) - f(w0 - eps * dw, other - eps * d_other)
+        fd = float(fd) / (2 * eps)
+        analytic = float(jnp.sum(g_w * dw) + jnp.sum(g_o * d_other))
+        assert abs(analytic - fd) <= 1e-6 * max(1.0, abs(fd))
+
+
+def test_batched_parallel_path_equals_the_sequential_one(blob, rng, monkeypatch):
+    interp, (L, _) = blob
+    conn = interp.conn
+    chol = ji.Cholesky()
+    T = 6
+    scales = jnp.asarray(1 + 0.05 * np.arange(T))
+    rhs = jnp.asarray(rng.standard_normal((T, conn.n_vertices, 2)))
+
+    def one(s, r):
+        return solve_pinned(type(L)(L.edges, s * L.weights, L.n_vertices), conn.pins, r)[0]
+
+    def one_lscm(s, r):
+        Ls = type(L)(L.edges, s * L.weights, L.n_vertices)
+        return lscm(Ls, conn, conn.pins, r[conn.pins], options=chol)[0]
+
+    assert hs.host_threads() >= 1
+    pool = _Counting(hs._pool())
+    for f in (one, one_lscm):
+        hs.CACHE.clear(symbolic=True)
+        pool.tasks = 0
+        # the thread pool, whatever the matrix's size
+        with monkeypatch.context() as m:
+            m.setattr(hs, "PARALLEL_NNZ", 0)
+            m.setattr(hs, "_pool", lambda: pool)
+            batched = np.asarray(jax.jit(jax.vmap(f))(scales, rhs))
+        assert pool.tasks >= 2 * T  # T factorizations and T solves
+        assert hs.CACHE.analyses + hs.CACHE.refactors == T
+        hs.CACHE.clear(symbolic=True)
+        with monkeypatch.context() as m:
+            m.setattr(hs, "_pool", lambda: _Serial())
+            looped = np.stack([np.asarray(jax.jit(f)(scales[k], rhs[k])) for k in range(T)])
+        np.testing.assert_array_equal(batched, looped)
+    # unbatched matrix, batched right-hand sides: one factorization for all of them
+    hs.CACHE.clear(symbolic=True)
+    shared = np.asarray(jax.jit(jax.vmap(lambda r: one(1.0, r)))(rhs))
+    assert hs.CACHE.analyses + hs.CACHE.refactors == 1
+    assert all(e.users == 0 for p in hs.CACHE._patterns.values() for e in p.entries.values())
+    np.testing.assert_allclose(shared[2], np.asarray(one(1.0, rhs[2])), rtol=0, atol=1e-12)
+
+
+class _Serial:
+    """A stand-in for the thread pool that runs everything in the calling thread."""
+
+    def map(self, fn, items):
+        return [fn(x) for x in items]
+
+
+class _Counting:
+    """The thread pool, counting the tasks it is given."""
+
+    def __init__(self, pool):
+        self.pool, self.tasks = pool, 0
+
+    def map(self, fn, items):
+        items = list(items)
+        self.tasks += len(items)
+        return self.pool.map(fn, items)
+
+
+def test_local_global_reuses_one_factorization_per_frame(blob):
+    interp, _ = blob
+    arap = ji.Interpolator(interp.V0, interp.V1, interp.F, "log", ji.LocalGlobal())
+    X = np.asarray(arap(0.5))
+    assert np.all(np.isfinite(X))
+    # the LSCM start and the Laplacian: two factorizations, every iteration a hit
+    assert hs.CACHE.analyses + hs.CACHE.refactors == 2
+    assert hs.CACHE.calls > 4 and hs.CACHE.hits == hs.CACHE.calls - 2
+    # a frame at another t after `clear`: refactored into the kept symbolic analyses
+    hs.CACHE.clear()
+    arap(0.4)
+    assert (hs.CACHE.analyses, hs.CACHE.refactors) == (0, 2)
+
+
+def test_tiny_caches_still_solve_correctly(blob, rng):
+    interp, (L1, L2) = blob
+    conn = interp.conn
+    b = rng.standard_normal((conn.n_vertices, 2))
+    for L in (L1, L2, L1):
+        x = _host(L, conn, True, b, cache_size=1, cache_bytes=1.0)
+        ref, _ = _reference(L, conn, True, b)
+        assert np.max(np.abs(x - ref)) <= 1e-10 * np.max(np.abs(ref))
+    assert hs.CACHE.n_factors == 1
+
+
+def test_a_singular_matrix_is_refused(blob, rng):
+    # all weights zero: the unpinned rows are empty, a zero pivot
+    interp, (L, _) = blob
+    conn = interp.conn
+    b = rng.standard_normal((conn.n_vertices, 2))
+    with pytest.raises(ValueError, match="Matrix is not positive definite"):
+        _host(L, conn, False, b, weights=np.zeros(L.weights.shape))
