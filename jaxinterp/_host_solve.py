@@ -579,6 +579,20 @@ def _pool() -> concurrent.futures.ThreadPoolExecutor:
 # the callback
 
 
+def _unpack(ints, floats, *, sizes, rhs_shape):
+    """The arguments of `_host` from the callback's two packed arrays: `ints` holds
+    `(edges, boundary, next, prev, pins)` and `floats` `(weights, b)` (`sizes`: the numbers of
+    edges and boundary vertices), each with the leading batch axes of `vmap`."""
+    ints, floats = np.asarray(ints), np.asarray(floats)
+    n_edges, n_boundary = sizes
+    ends = np.cumsum([0, 2 * n_edges, n_boundary, n_boundary, n_boundary])
+    first = ints.reshape(-1, ints.shape[-1])[0]  # the structure is the same in every frame
+    edges, boundary, nxt, prv = (first[ends[k] : ends[k + 1]] for k in range(4))
+    pins = ints[..., ends[4] :]
+    b = floats[..., n_edges:].reshape(floats.shape[:-1] + rhs_shape)
+    return edges, floats[..., :n_edges], pins, boundary, nxt, prv, b
+
+
 def _host(edges, weights, pins, boundary, nxt, prv, b, *, n, lscm, options: Cholesky):
     start = time.perf_counter()
     # Under `vmap` (method "expand_dims") unbatched arguments carry leading axes of size 1.
@@ -640,21 +654,16 @@ def host_spd_solve(
     boundary_next = empty if boundary_next is None else boundary_next
     boundary_prev = empty if boundary_prev is None else boundary_prev
 
-    def callback(edges, weights, pins, boundary, nxt, prv, b):
-        return _host(
-            edges, weights, pins, boundary, nxt, prv, b, n=n, lscm=lscm, options=options
-        ).astype(b.dtype)
+    # Two packed arguments rather than seven: `pure_callback` moves each argument to a device
+    # array before the callback sees it (~60 us apiece), a cost paid on every solve.
+    parts = (edges, boundary, boundary_next, boundary_prev, pins)
+    ints = jnp.concatenate([x.ravel().astype(edges.dtype) for x in parts])
+    floats = jnp.concatenate([weights.astype(b.dtype), b.ravel()])
+    sizes = (edges.shape[0], boundary.shape[0])
+
+    def callback(ints, floats):
+        args = _unpack(ints, floats, sizes=sizes, rhs_shape=b.shape)
+        return _host(*args, n=n, lscm=lscm, options=options).astype(b.dtype)
 
     shape = jax.ShapeDtypeStruct(b.shape, b.dtype)
-    return jax.pure_callback(
-        callback,
-        shape,
-        edges,
-        weights,
-        pins,
-        boundary,
-        boundary_next,
-        boundary_prev,
-        b,
-        vmap_method="expand_dims",
-    )
+    return jax.pure_callback(callback, shape, ints, floats, vmap_method="expand_dims")
