@@ -82,7 +82,8 @@ def poisson_rhs(
     i = jnp.roll(F, -1, axis=1)  # corner c's opposite edge runs i -> j
     j = jnp.roll(F, 1, axis=1)
     d = jnp.roll(P, -1, axis=1) - jnp.roll(P, 1, axis=1)  # p_i - p_j, (F, 3, 2)
-    flux = 0.5 * cot[..., None] * jnp.einsum("fab,fcb->fca", T, d)
+    Td = T[:, None, :, 0] * d[:, :, None, 0] + T[:, None, :, 1] * d[:, :, None, 1]  # T_f d_fc
+    flux = 0.5 * cot[..., None] * Td
     b = jnp.zeros((n, 2), dtype=P.dtype)
     return b.at[i.ravel()].add(flux.reshape(-1, 2)).at[j.ravel()].add(-flux.reshape(-1, 2))
 

@@ -1,6 +1,5 @@
 r"""The per-face triangle soup of a blended frame (Alg. 4, lines 1-8; Fig. 4)."""
 
-import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
 
@@ -23,7 +22,8 @@ def soup_triangles(
     """
     P = V0[F]
     P = P - P[:, :1]
-    return jnp.einsum("fij,fcj->fci", Jt, P)
+    # J P written out: XLA's CPU dot_general is slow on 2x2 blocks, above all under `vmap`.
+    return Jt[:, None, :, 0] * P[:, :, None, 0] + Jt[:, None, :, 1] * P[:, :, None, 1]
 
 
 def triangle_areas(P: Float[Array, "F 3 2"]) -> Float[Array, " F"]:
