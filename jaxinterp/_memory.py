@@ -37,10 +37,12 @@ environment variable `JAXINTERP_MEMORY_LIMIT` overrides the memory taken as avai
 simulates a smaller (or larger) machine; `"off"` turns the check off. `Interpolator(...,
 check_memory=False)` turns it off for one interpolator.
 
-Measured peak RSS of a whole process (Python + JAX + jaxinterp, float64, CPU, figure outline
-meshes, Tutte target, t = 0.5): LSCM 10k faces 0.37 GB, 100k faces 0.56 GB; ARAP 10k 0.48 GB,
-100k 0.73 GB; BFF 100k 0.54 GB; Baxter 100k 0.55 GB; CETM 100k 0.93 GB; LSCM 100k with 8 frames
-in one call 1.15 GB.
+Measured growth of the peak RSS (the `CALIBRATION` points: float64, CPU, the QDLDL host solver,
+figure outline meshes, Tutte target, t = 0.5 for one frame; a whole process holds about 0.2 GB
+more for Python, JAX and jaxinterp): LSCM 10k faces 0.19 GB, 100k faces 0.40 GB; ARAP 10k
+0.32 GB, 100k 0.51 GB; Baxter 10k 0.20 GB, 100k 0.30 GB; BFF 10k 0.24 GB, 100k 0.33 GB; CETM 10k
+0.31 GB, 100k 0.80 GB; LSCM 100k with 8 frames in one call 1.16 GB, with 12 frames one call after
+another 0.96 GB.
 """
 
 import dataclasses
