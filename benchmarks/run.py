@@ -1081,7 +1081,8 @@ def devices_worker(n_faces: int, n_devices: int, frames: int, hang_s: float) -> 
     # with every thread's traceback on stderr instead of waiting forever.
     faulthandler.dump_traceback_later(hang_s, exit=True)
     mesh = generated_mesh(n_faces)
-    interp = ji.Interpolator(mesh.V0, mesh.V1, mesh.F, "log", ji.LSCM())
+    # The host solver's callbacks on several CPU devices deadlock (the library refuses them).
+    interp = ji.Interpolator(mesh.V0, mesh.V1, mesh.F, "log", ji.LSCM(solver=ji.CG(rtol=1e-12)))
     ts = jnp.asarray(np.linspace(0.0, 1.0, frames) * 0.99 + 0.0005)
     warm = jnp.linspace(0.0, 1.0, frames)
     CACHE.clear()

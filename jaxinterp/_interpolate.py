@@ -41,6 +41,7 @@ from ._align import AbstractAlignment, Anchors, Centroid
 from ._blend import Blend, blend_jacobians, check_blend, face_jacobians, singular_values
 from ._connectivity import Connectivity, connectivity
 from ._intrinsic import edge_lengths
+from ._linear_solve import Cholesky
 from ._mesh import check_pair, validate_faces
 from ._realization import AbstractRealization, realization
 from ._scale import working_scale
@@ -391,9 +392,29 @@ def _solve(interp: Interpolator, t: Array) -> Frame:
     return jax.vmap(_frame, in_axes=(None, 0))(interp, t)
 
 
+def _check_host_callbacks(interp: Interpolator, devices: tuple) -> None:
+    """Refuses a sharding that deadlocks: the host solver's callbacks on several CPU devices
+    (each device's callback waits for a transfer to the first CPU device, which is blocked in its
+    own callback: seen for LSCM from ~10k faces, and for Local/Global at 2k faces even with
+    `jax_cpu_enable_async_dispatch` off)."""
+    solvers = [getattr(interp.realization, k, None) for k in ("solver", "newton_solver")]
+    if (
+        len(devices) > 1
+        and all(d.platform == "cpu" for d in devices)
+        and any(isinstance(s, Cholesky) for s in solvers)
+    ):
+        raise ValueError(
+            "devices: sharding frames over several CPU devices with the host solver "
+            "(jaxinterp.Cholesky) deadlocks XLA's CPU runtime (the devices' host callbacks wait "
+            "for each other); use solver=jaxinterp.CG() for it, or one CPU device (a batched "
+            "call already factors its frames in parallel threads)"
+        )
+
+
 def _solve_sharded(interp: Interpolator, t: Array, devices: tuple) -> Frame:
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+    _check_host_callbacks(interp, devices)
     n = len(devices)
     T = t.shape[0]
     padded = jnp.concatenate([t, jnp.broadcast_to(t[-1:], (-T % n,))])
