@@ -26,7 +26,9 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import jax.tree_util as jtu
-from jaxtyping import Array, Bool, Int, PyTree
+from jaxtyping import Array, PyTree
+
+from ._linear_solve import CG, pcg
 
 
 class StationaryProblem(eqx.Module):
@@ -55,43 +57,6 @@ class StationaryProblem(eqx.Module):
     rtol: float = eqx.field(static=True, default=1e-9)
     max_steps: int = eqx.field(static=True, default=5000)
     throw: bool = eqx.field(static=True, default=True)
-
-
-def conjugate_gradients(
-    matvec: Callable[[Array], Array],
-    b: Array,
-    precondition: Callable[[Array], Array],
-    *,
-    rtol: float,
-    max_steps: int,
-) -> tuple[Array, Int[Array, ""], Bool[Array, ""]]:
-    """Preconditioned CG from zero for `A x = b`, `A` symmetric positive semi-definite and `b`
-    in its range: stops at `||b - A x||_2 <= rtol ||b||_2`. Returns `(x, steps, converged)`."""
-    dot = lambda u, v: jnp.sum(u * v)
-    tol = rtol * jnp.sqrt(dot(b, b))
-    z = precondition(b)
-    state = (jnp.zeros_like(b), b, z, dot(b, z), jnp.array(0))
-
-    def cond(state):
-        _, r, _, _, step = state
-        return (jnp.sqrt(dot(r, r)) > tol) & (step < max_steps)
-
-    def body(state):
-        x, r, p, rz, step = state
-        Ap = matvec(p)
-        pAp = dot(p, Ap)
-        alpha = jnp.where(pAp > 0, rz / jnp.where(pAp > 0, pAp, 1.0), 0.0)
-        x = x + alpha * p
-        r = r - alpha * Ap
-        z = precondition(r)
-        rz_new = dot(r, z)
-        beta = jnp.where(rz > 0, rz_new / jnp.where(rz > 0, rz, 1.0), 0.0)
-        return x, r, z + beta * p, rz_new, step + 1
-
-    x, _, _, _, steps = jax.lax.while_loop(cond, body, state)
-    res = b - matvec(x)  # the true residual: the recursive one drifts
-    converged = (jnp.sqrt(dot(res, res)) <= 10 * tol) & jnp.all(jnp.isfinite(x))
-    return x, steps, converged
 
 
 def _materialize(primals: PyTree, tangents: PyTree) -> PyTree:
@@ -133,17 +98,13 @@ def _stationary_point_jvp(primals, tangents, *, problem: StationaryProblem):
         project = lambda v: v
 
     def solve(matvec, rhs):
-        mu, steps, converged = conjugate_gradients(
-            matvec,
-            project(rhs),
-            lambda r: project(free * problem.precondition(r, args) + (1 - free) * r),
-            rtol=problem.rtol,
-            max_steps=problem.max_steps,
-        )
+        options = CG(rtol=problem.rtol, max_steps=problem.max_steps)
+        precondition = lambda r: project(free * problem.precondition(r, args) + (1 - free) * r)
+        mu, stats = pcg(matvec, project(rhs), jnp.zeros_like(rhs), precondition, options)
         if problem.throw:
             mu = eqx.error_if(
                 mu,
-                ~converged,
+                ~stats.converged,
                 f"the implicit derivative's conjugate gradients (on the energy's Hessian) did "
                 f"not converge within adjoint_max_steps={problem.max_steps} "
                 f"(adjoint_rtol={problem.rtol}): the frame may not be a strict local minimum",

@@ -52,18 +52,20 @@ def _vdot(x: Array, y: Array) -> Array:
     return jnp.sum(x * y)
 
 
-def _pcg(
+def pcg(
     matvec: Callable[[Array], Array],
     b: Array,
     x0: Array,
-    inv_diag: Array,
+    precondition: Callable[[Array], Array],
     options: CG,
 ) -> tuple[Array, SolveStats]:
-    """Jacobi-preconditioned CG from `x0`; not differentiable (wrapped by `cg_solve`)."""
+    """Preconditioned CG from `x0` for a symmetric positive (semi-)definite `matvec` (and `b` in
+    its range), `precondition` an SPD approximation of its inverse. Not differentiable
+    (`cg_solve` and `jaxinterp._implicit` wrap it in `jax.lax.custom_linear_solve`)."""
     b_norm = jnp.sqrt(_vdot(b, b))
     tol = options.rtol * b_norm + options.atol
     r0 = b - matvec(x0)
-    z0 = inv_diag * r0
+    z0 = precondition(r0)
     rz0 = _vdot(r0, z0)
     rr0 = _vdot(r0, r0)
     max_steps = 2 * b.size if options.max_steps is None else options.max_steps
@@ -79,7 +81,7 @@ def _pcg(
         alpha = jnp.where(pAp > 0, rz / jnp.where(pAp > 0, pAp, 1.0), 0.0)
         x = x + alpha * p
         r = r - alpha * Ap
-        z = inv_diag * r
+        z = precondition(r)
         rz_new = _vdot(r, z)
         beta = jnp.where(rz > 0, rz_new / jnp.where(rz > 0, rz, 1.0), 0.0)
         p = z + beta * p
@@ -118,10 +120,10 @@ def cg_solve(
     start = jnp.zeros_like(b) if x0 is None else jax.lax.stop_gradient(x0)
 
     def solve(mv, rhs):
-        return _pcg(mv, rhs, start, inv_diag, options)
+        return pcg(mv, rhs, start, lambda r: inv_diag * r, options)
 
     def transpose_solve(mv, rhs):
-        return _pcg(mv, rhs, jnp.zeros_like(rhs), inv_diag, options)
+        return pcg(mv, rhs, jnp.zeros_like(rhs), lambda r: inv_diag * r, options)
 
     x, stats = jax.lax.custom_linear_solve(
         matvec, b, solve, transpose_solve, symmetric=True, has_aux=True

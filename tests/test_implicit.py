@@ -11,7 +11,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxinterp._implicit import StationaryProblem, conjugate_gradients, stationary_point
+from jaxinterp._implicit import StationaryProblem, stationary_point
+from jaxinterp._linear_solve import CG, pcg
 
 
 def _spd(n: int, seed: int) -> np.ndarray:
@@ -19,17 +20,16 @@ def _spd(n: int, seed: int) -> np.ndarray:
     return B @ B.T + n * np.eye(n)
 
 
-def test_conjugate_gradients_matches_a_dense_solve():
+def test_preconditioned_cg_matches_a_dense_solve():
     A = jnp.asarray(_spd(30, 0))
     b = jnp.asarray(np.random.default_rng(1).standard_normal(30))
     inv_diag = 1 / jnp.diag(A)
-    x, steps, converged = conjugate_gradients(
-        lambda v: A @ v, b, lambda r: inv_diag * r, rtol=1e-12, max_steps=200
-    )
-    assert bool(converged) and 0 < int(steps) <= 60
+    x0 = jnp.zeros(30)
+    x, stats = pcg(lambda v: A @ v, b, x0, lambda r: inv_diag * r, CG(rtol=1e-12, max_steps=200))
+    assert bool(stats.converged) and 0 < int(stats.steps) <= 60
     np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-9)
-    _, _, converged = conjugate_gradients(lambda v: A @ v, b, lambda r: r, rtol=1e-12, max_steps=2)
-    assert not bool(converged)
+    _, stats = pcg(lambda v: A @ v, b, x0, lambda r: r, CG(rtol=1e-12, max_steps=2))
+    assert not bool(stats.converged)
 
 
 def _translation_problem(n: int):
