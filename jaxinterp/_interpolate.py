@@ -28,8 +28,6 @@ Two guards surround the computation:
   the blend, the number of faces and the first face that fails.
 """
 
-from collections.abc import Sequence
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -40,6 +38,7 @@ from . import _memory
 from ._align import AbstractAlignment, Anchors, Centroid
 from ._blend import Blend, blend_jacobians, check_blend, face_jacobians, singular_values
 from ._connectivity import Connectivity, connectivity
+from ._face_errors import error_if_faces
 from ._intrinsic import edge_lengths
 from ._linear_solve import Cholesky
 from ._mesh import check_pair, validate_faces
@@ -319,50 +318,20 @@ def _check_extrapolation(interp: Interpolator, t: np.ndarray) -> None:
         )
 
 
-class _ExtrapolationMessages(Sequence):
-    """The run-time error messages of `_check_time_traced`: one per index `first * CAP +
-    min(count, CAP - 1)`, built lazily (no tuple of every message)."""
-
-    CAP = 256
-
-    def __init__(self, blend: str, quantity: str, n_faces: int):
-        self.blend, self.quantity, self.n_faces = blend, quantity, int(n_faces)
-
-    def __len__(self) -> int:
-        return self.n_faces * self.CAP
-
-    def __getitem__(self, index):
-        first, count = divmod(int(index), self.CAP)
-        many = f"{count}" if count < self.CAP - 1 else f"at least {count}"
-        return (
-            f"t is outside the range of t where {self.blend} blending is valid for this mesh: at"
-            f" this t {self.quantity} is <= 0 on {many} of its {self.n_faces} faces, the first"
-            f" being face {first}. Linear and sqrt blending extrapolate only while it stays"
-            " positive (Interpolator.t_range() gives the range); blend='log' is valid for every t"
-        )
-
-    def __hash__(self):
-        return hash((type(self), self.blend, self.quantity, self.n_faces))
-
-    def __eq__(self, other):
-        return type(other) is type(self) and (other.blend, other.quantity, other.n_faces) == (
-            self.blend,
-            self.quantity,
-            self.n_faces,
-        )
-
-
 def _check_time_traced(interp: Interpolator, t: Array) -> Array:
     """`t` with a run-time error attached when linear or sqrt blending is invalid at `t`."""
     if interp.blend == "log":
         return t
     x = _ratios(interp)
     bad = jnp.any((1 - t) + t * x <= 0, axis=-1)
-    count = jnp.sum(bad)
-    cap = _ExtrapolationMessages.CAP
-    index = jnp.argmax(bad) * cap + jnp.minimum(count, cap - 1)
-    messages = _ExtrapolationMessages(interp.blend, _quantity(interp), interp.conn.n_faces)
-    return eqx.branched_error_if(t, count > 0, index, messages)
+    return error_if_faces(
+        t,
+        bad,
+        f"t is outside the range of t where {interp.blend} blending is valid for this mesh: at"
+        f" this t {_quantity(interp)} is <= 0 on {{many}} of its {{n_faces}} faces, the first"
+        " being face {first}. Linear and sqrt blending extrapolate only while it stays"
+        " positive (Interpolator.t_range() gives the range); blend='log' is valid for every t",
+    )
 
 
 # ------------------------------------------------------------------------------------------------

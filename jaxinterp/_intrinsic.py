@@ -23,15 +23,14 @@ inequality", the first failing face and their number; no NaN mesh is ever return
 """
 
 import functools
-from collections.abc import Sequence
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from ._blend import Blend, blend_edge_lengths, check_blend
+from ._face_errors import error_if_faces
 from ._laplacian import EdgeLaplacian
 
 # A face "fails" when, for some corner, s - l_c <= TRIANGLE_RTOL * s (s the half perimeter):
@@ -162,39 +161,6 @@ def triangle_inequality(
     return bad | ~jnp.all(jnp.isfinite(lengths), axis=-1)
 
 
-class _FaceMessages(Sequence):
-    """The error messages naming the first failing face and the number of failing faces.
-
-    Built lazily (one message per index `first * CAP + min(count, CAP - 1)`), so that
-    `equinox.branched_error_if` can name them without a tuple of every message.
-    """
-
-    CAP = 1024
-
-    def __init__(self, n_faces: int):
-        self.n_faces = int(n_faces)
-
-    def __len__(self) -> int:
-        return self.n_faces * self.CAP
-
-    def __getitem__(self, index):
-        first, count = divmod(int(index), self.CAP)
-        many = f"{count}" if count < self.CAP - 1 else f"at least {count}"
-        return (
-            f"the blended edge lengths break the triangle inequality on {many} face(s), the first "
-            f"being face {first}: this frame has no intrinsic metric (log edge blending does "
-            "this under strong angle distortion, Sec. 5.2 / Fig. 3). List them with "
-            "jaxinterp.triangle_inequality_violations(V0, V1, F, t, blend); use blend='linear' "
-            "or 'sqrt', or a metric-blending realization (lscm/arap) instead."
-        )
-
-    def __hash__(self):
-        return hash((type(self), self.n_faces))
-
-    def __eq__(self, other):
-        return type(other) is type(self) and other.n_faces == self.n_faces
-
-
 def check_triangle_inequality(
     x, lengths: Float[Array, "F 3"], rtol: float = TRIANGLE_RTOL
 ) -> tuple[object, Bool[Array, " F"]]:
@@ -204,11 +170,15 @@ def check_triangle_inequality(
     inequality", the first failing face and how many fail.
     """
     bad = triangle_inequality(lengths, rtol)
-    count = jnp.sum(bad)
-    first = jnp.argmax(bad)
-    cap = _FaceMessages.CAP
-    index = first * cap + jnp.minimum(count, cap - 1)
-    x = eqx.branched_error_if(x, count > 0, index, _FaceMessages(lengths.shape[0]))
+    x = error_if_faces(
+        x,
+        bad,
+        "the blended edge lengths break the triangle inequality on {many} face(s), the first "
+        "being face {first}: this frame has no intrinsic metric (log edge blending does this "
+        "under strong angle distortion, Sec. 5.2 / Fig. 3). List them with "
+        "jaxinterp.triangle_inequality_violations(V0, V1, F, t, blend); use blend='linear' or "
+        "'sqrt', or a metric-blending realization (lscm/arap) instead.",
+    )
     return x, bad
 
 
