@@ -501,7 +501,7 @@ class _FactorCache:
                 fresh = False
             return factor, time.perf_counter() - start, fresh
 
-        if len(jobs) > 1 and getattr(cls, "releases_gil", False) and p.nnz >= PARALLEL_NNZ:
+        if _in_threads(len(jobs), getattr(cls, "releases_gil", False), p):
             results = list(_pool().map(make, jobs))
         else:
             results = [make(job) for job in jobs]
@@ -565,6 +565,11 @@ def host_threads() -> int:
         return os.cpu_count() or 1
 
 
+def _in_threads(n_jobs: int, releases_gil: bool, pattern: _Pattern) -> bool:
+    """Whether `n_jobs` factorizations or solves of `pattern` go to the thread pool."""
+    return n_jobs > 1 and releases_gil and pattern.nnz >= PARALLEL_NNZ
+
+
 def _pool() -> concurrent.futures.ThreadPoolExecutor:
     global _POOL
     with _POOL_LOCK:
@@ -616,8 +621,7 @@ def _host(edges, weights, pins, boundary, nxt, prv, b, *, n, lscm, options: Chol
             rhs = bb[k].reshape(-1) if lscm else bb[k]
             out[k] = entries[k].factor.solve(np.ascontiguousarray(rhs)).reshape(bb[k].shape)
 
-        parallel = len(entries) > 1 and entries[0].factor.releases_gil
-        if parallel and pattern.nnz >= PARALLEL_NNZ:
+        if _in_threads(len(entries), entries[0].factor.releases_gil, pattern):
             list(_pool().map(solve, range(len(entries))))
         else:
             for k in range(len(entries)):

@@ -253,6 +253,12 @@ _QUANTITIES = {
 }
 
 
+_EXTRAPOLATION_HINT = (
+    " Linear and sqrt blending extrapolate only while it stays positive"
+    " (Interpolator.t_range() gives the range); blend='log' is valid for every t"
+)
+
+
 def _quantity(interp: Interpolator) -> str:
     return _QUANTITIES[interp.blend, interp.realization.blends_edge_lengths]
 
@@ -313,8 +319,7 @@ def _check_extrapolation(interp: Interpolator, t: np.ndarray) -> None:
             f"{name} = {ts[k]:.6g}{others} is outside ({lo:.6g}, {hi:.6g}), the range of t where"
             f" {interp.blend} blending is valid for this mesh: at this t {_quantity(interp)} is"
             f" <= 0 on {bad.size} of its {n_faces} faces, the first being face {int(bad[0])}."
-            " Linear and sqrt blending extrapolate only while it stays positive"
-            " (Interpolator.t_range() gives the range); blend='log' is valid for every t"
+            + _EXTRAPOLATION_HINT
         )
 
 
@@ -329,8 +334,7 @@ def _check_time_traced(interp: Interpolator, t: Array) -> Array:
         bad,
         f"t is outside the range of t where {interp.blend} blending is valid for this mesh: at"
         f" this t {_quantity(interp)} is <= 0 on {{many}} of its {{n_faces}} faces, the first"
-        " being face {first}. Linear and sqrt blending extrapolate only while it stays"
-        " positive (Interpolator.t_range() gives the range); blend='log' is valid for every t",
+        " being face {first}." + _EXTRAPOLATION_HINT,
     )
 
 

@@ -175,12 +175,15 @@ class LocalGlobal(AbstractRealization):
         objective = lambda X, args: local_global_energy(X, args.P, args.conn.F, self.mode)
         return Anderson(rtol=self.rtol, memory=self.memory, objective=objective)
 
-    def step(self, X: Array, args: _Args) -> Array:
-        """One Local/Global iteration `G(X)`, gauge fixed."""
+    def _rhs(self, X: Array, args: _Args) -> Array:
+        """The global step's right-hand side `b(T(X))`: the local step, then its divergence."""
         conn = args.conn
         T = local_step(soup_jacobians(X, args.P, conn.F), self.mode)
-        b = poisson_rhs(T, args.P, args.cot, conn.F, conn.n_vertices)
-        Y, _ = poisson_solve(args.L, b, conn.pins[0], X, self.solver)
+        return poisson_rhs(T, args.P, args.cot, conn.F, conn.n_vertices)
+
+    def step(self, X: Array, args: _Args) -> Array:
+        """One Local/Global iteration `G(X)`, gauge fixed."""
+        Y, _ = poisson_solve(args.L, self._rhs(X, args), args.conn.pins[0], X, self.solver)
         return _fix_gauge(Y, args.ref, args.w)
 
     def initial(self, interp, t) -> tuple[Array, _Args, dict[str, Array]]:
@@ -218,9 +221,7 @@ class LocalGlobal(AbstractRealization):
 
     def residual(self, X: Array, args: _Args) -> Array:
         """`Delta_cor X - b(T(X))`, half the gradient of Eq. (19)."""
-        conn = args.conn
-        T = local_step(soup_jacobians(X, args.P, conn.F), self.mode)
-        return args.L.mv(X) - poisson_rhs(T, args.P, args.cot, conn.F, conn.n_vertices)
+        return args.L.mv(X) - self._rhs(X, args)
 
     def _precondition(self, r: Array, args: _Args) -> Array:
         """`Delta_cor^-1 r` with the pinned vertex held at 0 (the global step's solve)."""

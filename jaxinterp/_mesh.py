@@ -13,6 +13,8 @@ import scipy.sparse
 import scipy.sparse.csgraph
 from jaxtyping import Bool, Float, Int
 
+from ._scale import unit_scaled
+
 __all__ = [
     "DEGENERATE_RTOL",
     "MAX_COORDINATE",
@@ -43,7 +45,7 @@ _SHOW = 5  # how many offending indices an error message lists
 #: `[MIN_COORDINATE, MAX_COORDINATE]`. Larger coordinates leave too little room before the float64
 #: limit (1.8e308) for the frames, which rotate and extrapolate; smaller ones are subnormal
 #: numbers (below 2.2e-308), which lose precision. Inside the range every check here, and the
-#: interpolation, is scale-equivariant (see `_unit_scale`).
+#: interpolation, is scale-equivariant (see `jaxinterp._scale.unit_scaled`).
 MAX_COORDINATE = 1e300
 MIN_COORDINATE = 1e-300
 
@@ -115,20 +117,6 @@ def _longest_edges_sq(V: np.ndarray, F: np.ndarray) -> np.ndarray:
 def _degenerate(V: np.ndarray, F: np.ndarray, areas: np.ndarray) -> np.ndarray:
     """Boolean mask of the faces with `|area| <= DEGENERATE_RTOL * longest_edge**2`."""
     return np.abs(areas) <= DEGENERATE_RTOL * _longest_edges_sq(V, F)
-
-
-def _unit_scale(V: np.ndarray) -> np.ndarray:
-    """`V / 2^k`, with `2^k` the power of two that brings its largest magnitude into `[1, 2)`.
-
-    Exact (only exponents change), so the signs of areas, the degeneracy test (a ratio of
-    areas to squared lengths) and angles are unchanged, but no product of two coordinates
-    overflows or underflows for any finite `V`.
-    """
-    m = float(np.max(np.abs(V))) if V.size else 0.0
-    if not (m > 0 and np.isfinite(m)):
-        return V
-    _, e = np.frexp(m)
-    return V / np.ldexp(1.0, int(e) - 1)
 
 
 def _polygon_area(P: np.ndarray) -> float:
@@ -370,7 +358,7 @@ def _same_direction(directed: np.ndarray, n_vertices: int, name: str, *, geometr
 def _orient(V: np.ndarray, F: np.ndarray, name: str) -> np.ndarray:
     """Degenerate-face check, CCW orientation and the fold checks; returns oriented int32 faces."""
     n_vertices = V.shape[0]
-    V = _unit_scale(V)  # signs, ratios and angles only: exact, and free of overflow
+    V = unit_scaled(V)  # signs, ratios and angles only: exact, and free of overflow
     areas = signed_areas(V, F)
     bad = np.flatnonzero(_degenerate(V, F, areas))
     if bad.size:
@@ -699,7 +687,7 @@ def mesh_topology(
         V = np.asarray(V, dtype=np.float64)
         if V.ndim != 2 or V.shape[0] != n_vertices or V.shape[1] < 2:
             raise ValueError(f"V must have shape ({n_vertices}, 2), got {V.shape}")
-        W = _unit_scale(V[:, :2])  # compared, not returned: exact, and free of overflow
+        W = unit_scaled(V[:, :2])  # compared, not returned: exact, and free of overflow
         size = [abs(_polygon_area(W[loop])) for loop in loops]
     else:
         size = [float(len(loop)) for loop in loops]
@@ -765,7 +753,7 @@ def check_pair(
             f"{name1}: the target has {V1.shape[0]} vertices but the source {name0} has"
             f" {V0.shape[0]}; they must share vertices and faces"
         )
-    W1 = _unit_scale(V1)  # signs and ratios only: exact, and free of overflow
+    W1 = unit_scaled(V1)  # signs and ratios only: exact, and free of overflow
     areas = signed_areas(W1, F)
     degenerate = _degenerate(W1, F, areas)
     flipped = (areas < 0) & ~degenerate

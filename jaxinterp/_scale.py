@@ -15,6 +15,7 @@ held fixed is the derivative of `f`.
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 #: Inputs whose largest coordinate magnitude lies in `[2^-WORKING_EXPONENT, 2^WORKING_EXPONENT)`
@@ -56,3 +57,18 @@ def working_scale(V0: Float[ArrayLike, "V 2"], V1: Float[ArrayLike, "V 2"]) -> F
     s = power_of_two_scale(m)[()]
     lo, hi = 2.0**-WORKING_EXPONENT, 2.0**WORKING_EXPONENT
     return jnp.where((m >= lo) & (m < hi), jnp.ones_like(s), s)
+
+
+def unit_scaled(V: np.ndarray) -> np.ndarray:
+    """`V / 2^k`, with `2^k` the power of two that brings its largest magnitude into `[1, 2)`
+    (NumPy, for the static mesh checks; `V` itself when it is empty, zero or not finite).
+
+    Exact (only exponents change), so the signs of areas, the degeneracy test (a ratio of
+    areas to squared lengths) and angles are unchanged, but no product of two coordinates
+    overflows or underflows for any finite `V`.
+    """
+    m = float(np.max(np.abs(V))) if V.size else 0.0
+    if not (m > 0 and np.isfinite(m)):
+        return V
+    _, e = np.frexp(m)
+    return V / np.ldexp(1.0, int(e) - 1)
