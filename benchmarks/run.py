@@ -44,7 +44,10 @@ mesh, and gives `ratio = ours / baseline` (below 1: ours is faster). The rows:
   second in the note); meshes up to `--batch-max-faces`. The measured times differ
   from the warm-up's and from each other's, and the factor cache is cleared before each
   measurement, so no numeric factorization is reused across measurements (the symbolic
-  analyses of the mesh's sparsity patterns are, as in any run past its first frames).
+  analyses of the mesh's sparsity patterns are, as in any run past its first frames). The
+  note gives the cores busy on average in each (process CPU time over wall time) and the ratio
+  of CPU time per frame: with N cores a batch cannot beat the loop by more than N over the
+  loop's cores busy, unless it saves CPU work per frame.
 - `kernel log`: `ji.blend_jacobians` (jit, ahead of time) on random Jacobians, against the
   closed-form NumPy kernel and `np.linalg.svd` (`bench_blend`).
 - `profile factor/solve/assemble ...` (generated meshes): the host factorizations behind the
@@ -795,17 +798,21 @@ def group_batch(mesh: Mesh, ts: np.ndarray, table: Table, opts: argparse.Namespa
                 b_first, _ = once(lambda f=interp, w=warm: f(w))
                 CACHE.clear()
                 s_first, _ = once(lambda f=interp: f(0.5))
-                b_times, l_times = [], []
+                b_times, l_times, b_cpu, l_cpu = [], [], [], []
                 for k in range(opts.batch_repeats):
                     # times differ from the warm-up's and between measurements
                     tb = np.linspace(0.0, 1.0, T_BATCH) * 0.99 + 0.001 * (2 * k + 1)
                     tl = np.linspace(0.0, 1.0, T_BATCH) * 0.99 + 0.001 * (2 * k + 2)
                     CACHE.clear()
+                    c0 = time.process_time()
                     s, Xb = once(lambda f=interp, tb=tb: f(jnp.asarray(tb)))
                     b_times.append(s)
+                    b_cpu.append((time.process_time() - c0) / s)
                     CACHE.clear()
+                    c0 = time.process_time()
                     s, Xl = once(lambda f=interp, tl=tl: [f(float(t)) for t in tl])
                     l_times.append(s)
+                    l_cpu.append((time.process_time() - c0) / s)
                 # the batched and the looped frames must agree (same times)
                 CACHE.clear()
                 Xc = [interp(float(t)) for t in tb[[0, T_BATCH // 2, -1]]]
@@ -816,7 +823,10 @@ def group_batch(mesh: Mesh, ts: np.ndarray, table: Table, opts: argparse.Namespa
         except Exception as err:  # noqa: BLE001
             table.add(lab, case, note="ERROR " + error_text(err))
             continue
-        res[case] = {"batch_s": bt, "loop_s": lt}
+        # Cores busy on average (process CPU time / wall time): on a machine of N cores the
+        # speedup cannot exceed N / (the loop's), unless batching saves CPU work per frame.
+        b_cores, l_cores = statistics.median(b_cpu), statistics.median(l_cpu)
+        res[case] = {"batch_s": bt, "loop_s": lt, "batch_cores": b_cores, "loop_cores": l_cores}
         table.add(
             lab,
             case,
@@ -827,6 +837,8 @@ def group_batch(mesh: Mesh, ts: np.ndarray, table: Table, opts: argparse.Namespa
             base_s=lt / T_BATCH,
             note=(
                 f"{T_BATCH / bt:.3g} vs {T_BATCH / lt:.3g} fps; speedup x{lt / bt:.3g}; "
+                f"cores busy {b_cores:.2f} vs {l_cores:.2f}, "
+                f"CPU s/frame x{(bt * b_cores) / (lt * l_cores):.3g}; "
                 f"|batch-loop|/diag {diff:.0e}"
             ),
         )

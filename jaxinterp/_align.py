@@ -28,16 +28,28 @@ def _rotate(X: Array, angle: Array) -> Array:
     return jnp.stack([c * X[:, 0] - s * X[:, 1], s * X[:, 0] + c * X[:, 1]], axis=1)
 
 
-def area_centroid(X: Float[Array, "V 2"], F: Int[Array, "F 3"]) -> Float[Array, " 2"]:
-    """The area-weighted centroid of the mesh `(X, F)` (its faces' signed areas as weights).
+def _centroid_and_area(X: Float[Array, "V 2"], F: Int[Array, "F 3"]) -> tuple[Array, Array, Array]:
+    """`(c(X), A(X / s), s)`, in one pass: the area-weighted centroid, the total signed area of
+    `X / s`, and `s`, a power of two (`power_of_two_scale`).
 
-    Computed on `X / s`, `s` a power of two (`power_of_two_scale`), and scaled back: exact, and
-    free of overflow for any finite `X` (the weighted sum is of degree 3 in the coordinates).
+    Computed on `X / s` and the centroid scaled back: exact, and free of overflow for any finite
+    `X` (the weighted sum is of degree 3 in the coordinates). Written on
+    coordinate arrays, with the per-face terms kept apart from the sums (an optimization
+    barrier): XLA's CPU code for the gathers fused into the reductions is several times slower,
+    most of all under `vmap`.
     """
     s = power_of_two_scale(X).reshape(())
-    P = X[F] / s
-    A = triangle_areas(P)
-    return s * (jnp.sum(A[:, None] * P.mean(axis=1), axis=0) / jnp.sum(A))
+    x, y = X[:, 0][F] / s, X[:, 1][F] / s
+    ux, uy, vx, vy = x[:, 1] - x[:, 0], y[:, 1] - y[:, 0], x[:, 2] - x[:, 0], y[:, 2] - y[:, 0]
+    A, gx, gy = jax.lax.optimization_barrier((0.5 * (ux * vy - uy * vx), x.sum(1), y.sum(1)))
+    total = jnp.sum(A)
+    c = jnp.stack([jnp.sum(A * gx), jnp.sum(A * gy)]) / (3 * total)
+    return s * c, total, s
+
+
+def area_centroid(X: Float[Array, "V 2"], F: Int[Array, "F 3"]) -> Float[Array, " 2"]:
+    """The area-weighted centroid of the mesh `(X, F)` (its faces' signed areas as weights)."""
+    return _centroid_and_area(X, F)[0]
 
 
 def lumped_areas(X: Float[Array, "V 2"], F: Int[Array, "F 3"]) -> Float[Array, " V"]:
@@ -120,8 +132,8 @@ def normalize_area(
     translation is free (the alignment rule places the frame), and every ordinary frame keeps
     `c + sigma (X - c)` bit for bit.
     """
-    c = area_centroid(X, F)
-    scale = jnp.sqrt(area / jnp.sum(triangle_areas(X[F])))
+    c, area_X, s = _centroid_and_area(X, F)
+    scale = jnp.sqrt(area / area_X) / s
     shape = scale * (X - c)
     keep = jax.lax.stop_gradient(jnp.max(jnp.abs(c)) <= 2.0**16 * jnp.max(jnp.abs(shape)))
     return jnp.where(keep, c + shape, shape)

@@ -28,6 +28,9 @@ Two guards surround the computation:
   the blend, the number of faces and the first face that fails.
 """
 
+import logging
+from collections.abc import Callable
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -62,7 +65,7 @@ def _is_traced(*xs) -> bool:
     return any(isinstance(x, jax.core.Tracer) for x in xs)
 
 
-def _check_time(t: ArrayLike) -> Array:
+def _check_time(t: ArrayLike) -> Array | np.ndarray:
     """A real scalar or 1-D array of times; NaN and other shapes raise `ValueError`."""
     if _is_traced(t):
         t = jnp.asarray(t)
@@ -80,7 +83,7 @@ def _check_time(t: ArrayLike) -> Array:
     bad = np.flatnonzero(~np.isfinite(arr.ravel()))
     if bad.size:
         raise ValueError(f"t must be finite; NaN or Inf at index {bad[:5].tolist()}")
-    return jnp.asarray(arr)
+    return arr  # NumPy: `jax.jit` takes it as it is (`jnp.asarray` would cost a dispatch)
 
 
 class Interpolator(eqx.Module):
@@ -233,13 +236,14 @@ class Interpolator(eqx.Module):
                 self.conn.n_vertices, self.conn.n_faces, self.realization, n_frames=t.shape[0]
             )
         if devices is None:
-            return _solve(self, t)
+            return _dispatch(self, t)
         if t.ndim != 1:
             raise ValueError("sharding over devices needs a 1-D array of times")
         return _solve_sharded(self, t, tuple(jax.devices() if devices == "all" else devices))
 
     def __call__(self, t: Float[ArrayLike, "*T"], *, devices=None) -> Float[Array, "*T V 2"]:
-        return self.solve(t, devices=devices).vertices
+        # Through the class: Equinox wraps a method looked up on the instance (~30 us a call).
+        return Interpolator.solve(self, t, devices=devices).vertices
 
 
 # ------------------------------------------------------------------------------------------------
@@ -358,11 +362,71 @@ def _frame(interp: Interpolator, t: Array) -> Frame:
     return Frame(vertices=X * s, stats=stats)
 
 
-@eqx.filter_jit
-def _solve(interp: Interpolator, t: Array) -> Frame:
+def _frames(interp: Interpolator, t: Array | np.ndarray) -> Frame:
+    t = jnp.asarray(t)  # traced: free
     if t.ndim == 0:
         return _frame(interp, t)
     return jax.vmap(_frame, in_axes=(None, 0))(interp, t)
+
+
+_solve = eqx.filter_jit(_frames)
+
+#: `jax.jit`-compiled `_frames`, one per interpolator structure (see `_dispatch`).
+_COMPILED: dict[tuple, Callable] = {}
+_COMPILED_MAX = 64
+_CALLBACK_LOG = logging.getLogger("jax._src.callback")
+
+
+class _QuietCallbackFailure(logging.Filter):
+    """Drops JAX's log record of a failed callback (the error is raised anyway)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return record.getMessage() != "jax.pure_callback failed"
+
+
+def _dispatch(interp: Interpolator, t: Array | np.ndarray) -> Frame:
+    """`_solve(interp, t)`, with less overhead per call for a concrete interpolator and `t`.
+
+    `equinox.filter_jit` partitions the interpolator and hashes its static part on every call
+    (about 0.15 ms: as much as the whole frame's JAX work on a 1k-face mesh). Here the
+    interpolator's leaves are split once per call by a flatten, and the frames go through a
+    `jax.jit` over its array leaves, kept per structure (tree definition and non-array leaves,
+    which stay static as under `filter_jit`). A run-time error (`equinox.error_if`) is raised
+    by running the call again through `_solve`, whose `filter_jit` gives Equinox's readable
+    `EquinoxRuntimeError`.
+    """
+    leaves, treedef = jax.tree.flatten(interp)
+    if _is_traced(t, *leaves):  # under a transformation: `filter_jit` inlines
+        return _solve(interp, t)
+    dynamic = tuple(eqx.is_array(x) for x in leaves)
+    arrays = [x for x in leaves if eqx.is_array(x)]
+    key = (treedef, dynamic, tuple(x for x in leaves if not eqx.is_array(x)))
+    try:
+        run = _COMPILED.get(key)
+    except TypeError:  # an unhashable static leaf
+        return _solve(interp, t)
+    if run is None:
+        if len(_COMPILED) >= _COMPILED_MAX:
+            del _COMPILED[next(iter(_COMPILED))]
+        run = _COMPILED[key] = _compiled_frames(treedef, dynamic, key[2])
+    quiet = _QuietCallbackFailure()
+    _CALLBACK_LOG.addFilter(quiet)
+    try:
+        return jax.block_until_ready(run(arrays, t))
+    except Exception:  # noqa: BLE001 -- re-raised, readably, by the same call under filter_jit
+        pass
+    finally:
+        _CALLBACK_LOG.removeFilter(quiet)
+    return _solve(interp, t)
+
+
+def _compiled_frames(treedef, dynamic: tuple[bool, ...], static: tuple) -> Callable:
+    def run(arrays, t):
+        a, s = iter(arrays), iter(static)
+        leaves = [next(a) if d else next(s) for d in dynamic]
+        return _frames(jax.tree.unflatten(treedef, leaves), t)
+
+    return jax.jit(run)
 
 
 def _check_host_callbacks(interp: Interpolator, devices: tuple) -> None:
@@ -384,7 +448,7 @@ def _check_host_callbacks(interp: Interpolator, devices: tuple) -> None:
         )
 
 
-def _solve_sharded(interp: Interpolator, t: Array, devices: tuple) -> Frame:
+def _solve_sharded(interp: Interpolator, t: Array | np.ndarray, devices: tuple) -> Frame:
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
     _check_host_callbacks(interp, devices)

@@ -126,6 +126,29 @@ def test_batch_matches_single_frames():
     np.testing.assert_array_equal(np.asarray(interp(1)), np.asarray(interp(1.0)))
 
 
+def test_concrete_calls_share_one_compiled_function():
+    """A concrete call goes through `_dispatch` (a `jax.jit` kept per interpolator structure):
+    the same frame as `equinox.filter_jit`'s `_solve`, and a second interpolator of the same
+    mesh and options (other vertex values) reuses the compiled function instead of tracing."""
+    from jaxinterp import _interpolate
+
+    interp = interpolator("disk", "log")
+    t = np.float64(0.3)
+    np.testing.assert_array_equal(
+        np.asarray(interp(t)), np.asarray(_interpolate._solve(interp, jnp.asarray(t)).vertices)
+    )
+    V0, V1, F = pair("disk")
+    other = Interpolator(V0 * 2.0, V1 * 2.0, F)
+    before = dict(_interpolate._COMPILED)
+    traces = [f._cache_size() for f in before.values()]
+    np.testing.assert_allclose(np.asarray(other(t)), 2 * np.asarray(interp(t)), atol=1e-10)
+    assert dict(_interpolate._COMPILED).keys() == before.keys()
+    assert [f._cache_size() for f in before.values()] == traces
+    # Under a transformation the call is traced as before (filter_jit inlines).
+    jitted = jax.jit(lambda t: interp(t))(jnp.asarray(t))
+    np.testing.assert_allclose(np.asarray(jitted), np.asarray(interp(t)), atol=1e-12)
+
+
 # ------------------------------------------------------------------------------------------------
 # Gradients
 
