@@ -45,8 +45,8 @@ from ._linear_solve import Cholesky
 RETAIN = 8
 #: Sparsity patterns kept (each with its factorizations); the least recently used go first.
 MAX_PATTERNS = 8
-#: Matrices with fewer nonzeros are factored and solved in the calling thread (for them the
-#: thread pool's overhead exceeds its gain; measured on 2 cores).
+#: The frames of a call whose matrices have fewer nonzeros in all are factored and solved in the
+#: calling thread (the thread pool's overhead would exceed its gain).
 PARALLEL_NNZ = 20_000
 
 
@@ -501,10 +501,7 @@ class _FactorCache:
                 fresh = False
             return factor, time.perf_counter() - start, fresh
 
-        if _in_threads(len(jobs), getattr(cls, "releases_gil", False), p):
-            results = list(_pool().map(make, jobs))
-        else:
-            results = [make(job) for job in jobs]
+        results = _map(make, jobs, getattr(cls, "releases_gil", False), p)
         with self._lock:
             for _, seconds, fresh in results:
                 self.factor_s += seconds
@@ -565,9 +562,17 @@ def host_threads() -> int:
         return os.cpu_count() or 1
 
 
-def _in_threads(n_jobs: int, releases_gil: bool, pattern: _Pattern) -> bool:
-    """Whether `n_jobs` factorizations or solves of `pattern` go to the thread pool."""
-    return n_jobs > 1 and releases_gil and pattern.nnz >= PARALLEL_NNZ
+def _map(fn: Callable, items: list, releases_gil: bool, pattern: _Pattern) -> list:
+    """`[fn(x) for x in items]`: the factorizations or solves of a call's frames, split into one
+    contiguous chunk per thread of the pool when the backend releases the GIL and the call's
+    matrices have at least `PARALLEL_NNZ` nonzeros in all (one task per chunk, not per frame,
+    so that small matrices gain too)."""
+    n = min(len(items), host_threads())
+    if n < 2 or not releases_gil or len(items) * pattern.nnz < PARALLEL_NNZ:
+        return [fn(x) for x in items]
+    bounds = np.linspace(0, len(items), n + 1).astype(int)
+    chunks = [items[a:b] for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    return [y for chunk in _pool().map(lambda c: [fn(x) for x in c], chunks) for y in chunk]
 
 
 def _pool() -> concurrent.futures.ThreadPoolExecutor:
@@ -621,11 +626,7 @@ def _host(edges, weights, pins, boundary, nxt, prv, b, *, n, lscm, options: Chol
             rhs = bb[k].reshape(-1) if lscm else bb[k]
             out[k] = entries[k].factor.solve(np.ascontiguousarray(rhs)).reshape(bb[k].shape)
 
-        if _in_threads(len(entries), entries[0].factor.releases_gil, pattern):
-            list(_pool().map(solve, range(len(entries))))
-        else:
-            for k in range(len(entries)):
-                solve(k)
+        _map(solve, list(range(len(entries))), entries[0].factor.releases_gil, pattern)
     finally:
         CACHE.release(entries)
         with CACHE._lock:

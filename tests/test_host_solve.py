@@ -232,12 +232,14 @@ def test_batched_parallel_path_equals_the_sequential_one(blob, rng, monkeypatch)
     for f in (one, one_lscm):
         hs.CACHE.clear(symbolic=True)
         pool.tasks = 0
-        # the thread pool, whatever the matrix's size
+        # the thread pool, whatever the matrix's size, with two threads: one chunk of the
+        # frames each, for the factorizations and for the solves
         with monkeypatch.context() as m:
             m.setattr(hs, "PARALLEL_NNZ", 0)
+            m.setattr(hs, "host_threads", lambda: 2)
             m.setattr(hs, "_pool", lambda: pool)
             batched = np.asarray(jax.jit(jax.vmap(f))(scales, rhs))
-        assert pool.tasks >= 2 * T  # T factorizations and T solves
+        assert pool.tasks == 2 * 2
         assert hs.CACHE.analyses + hs.CACHE.refactors == T
         hs.CACHE.clear(symbolic=True)
         with monkeypatch.context() as m:
