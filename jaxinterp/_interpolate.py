@@ -7,7 +7,8 @@ time `t` runs
     J_f -> J_f(t) (Alg. 2) -> soup triangles -> Delta_cor(t) -> realization -> global similarity,
 
 or, for the edge-length realizations, the blended edge lengths of Alg. 3 -> realization. The call
-is `jit`-compiled; an array of times is one `vmap`-ed computation; everything is differentiable
+is `jit`-compiled; an array of times is one `vmap`-ed computation (which an eager call on the
+CPU runs on chunks of the frames in parallel threads: `_in_chunks`); everything is differentiable
 with respect to `t`, `V0` and `V1` (`jax.grad` of a function that builds the interpolator from
 them, or `equinox.filter_grad` with respect to the interpolator itself).
 
@@ -28,7 +29,10 @@ Two guards surround the computation:
   the blend, the number of faces and the first face that fails.
 """
 
+import concurrent.futures
+import functools
 import logging
+import threading
 from collections.abc import Callable
 
 import equinox as eqx
@@ -42,6 +46,7 @@ from ._align import AbstractAlignment, Anchors, Centroid
 from ._blend import Blend, blend_jacobians, check_blend, face_jacobians, singular_values
 from ._connectivity import Connectivity, connectivity
 from ._face_errors import error_if_faces
+from ._host_solve import host_threads
 from ._intrinsic import edge_lengths
 from ._linear_solve import Cholesky
 from ._mesh import check_pair, validate_faces
@@ -412,12 +417,71 @@ def _dispatch(interp: Interpolator, t: Array | np.ndarray) -> Frame:
     quiet = _QuietCallbackFailure()
     _CALLBACK_LOG.addFilter(quiet)
     try:
+        if np.ndim(t) == 1 and len(t) > 1 and jax.default_backend() == "cpu":
+            return _in_chunks(run, arrays, np.asarray(t), interp.conn.n_faces)
         return jax.block_until_ready(run(arrays, t))
     except Exception:  # noqa: BLE001 -- re-raised, readably, by the same call under filter_jit
         pass
     finally:
         _CALLBACK_LOG.removeFilter(quiet)
     return _solve(interp, t)
+
+
+#: Faces in the frames of one chunk of an eager batch on the CPU (see `_in_chunks`).
+CHUNK_FACES = 32_768
+
+
+def _chunks(n_frames: int, n_faces: int, threads: int) -> tuple[int, int]:
+    """`(k, c)`: an eager batch of `n_frames` runs as `k` chunks of `c` frames (the last padded),
+    `c` at most about `CHUNK_FACES / n_faces`, and as many chunks as threads at least (when there
+    are as many frames), about a multiple of them."""
+    most = max(1, CHUNK_FACES // n_faces)
+    c = -(-n_frames // (threads * -(-n_frames // (threads * most))))
+    return -(-n_frames // c), c
+
+
+def _in_chunks(run: Callable, arrays: list, t: np.ndarray, n_faces: int) -> Frame:
+    """The frames of the times `t`, the compiled (`vmap`-ed) computation run on chunks of them
+    in parallel threads, concatenated.
+
+    XLA's CPU runtime runs concurrent executions in parallel, and a single frame keeps about one
+    core busy (its sparse factorization, or the iterations of Local/Global), which a `vmap`-ed
+    batch of large frames does not improve on: its scatters cost as much per frame, and an
+    iterative realization runs every frame of the batch to the slowest one's iteration count.
+    So the frames are cut into chunks of at most about `CHUNK_FACES` faces in all (large meshes:
+    a few frames a chunk; small ones: a chunk per thread, where `vmap` saves dispatch), run by
+    `host_threads()` threads (`JAXINTERP_HOST_THREADS`). Each chunk is the same computation as
+    the whole batch, so the frames are those of one `vmap`-ed call.
+    """
+    threads = host_threads()
+    T = t.shape[0]
+    k, c = _chunks(T, n_faces, threads)
+    if k == 1:
+        return jax.block_until_ready(run(arrays, t))
+    padded = np.concatenate([t, np.repeat(t[-1:], k * c - T)]).reshape(k, c)
+    outs = list(_frame_pool(threads).map(lambda ts: jax.block_until_ready(run(arrays, ts)), padded))
+    return _concatenate(outs, T)
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _concatenate(frames: list[Frame], T: int) -> Frame:
+    """The first `T` frames of the chunks `frames`, in one dispatch."""
+    return jax.tree.map(lambda *xs: jnp.concatenate(xs)[:T], *frames)
+
+
+_FRAME_POOL: concurrent.futures.ThreadPoolExecutor | None = None
+_FRAME_POOL_LOCK = threading.Lock()
+
+
+def _frame_pool(threads: int) -> concurrent.futures.ThreadPoolExecutor:
+    """The threads running an eager batch's chunks (not the host solver's pool, which they use)."""
+    global _FRAME_POOL
+    with _FRAME_POOL_LOCK:
+        if _FRAME_POOL is None or _FRAME_POOL._max_workers != threads:
+            _FRAME_POOL = concurrent.futures.ThreadPoolExecutor(
+                max_workers=threads, thread_name_prefix="jaxinterp-frames"
+            )
+        return _FRAME_POOL
 
 
 def _compiled_frames(treedef, dynamic: tuple[bool, ...], static: tuple) -> Callable:

@@ -145,8 +145,47 @@ def test_concrete_calls_share_one_compiled_function():
     assert dict(_interpolate._COMPILED).keys() == before.keys()
     assert [f._cache_size() for f in before.values()] == traces
     # Under a transformation the call is traced as before (filter_jit inlines).
+    # (see test_eager_batches_run_in_chunks for the batches)
     jitted = jax.jit(lambda t: interp(t))(jnp.asarray(t))
     np.testing.assert_allclose(np.asarray(jitted), np.asarray(interp(t)), atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("T", "n_faces", "threads"),
+    [(64, 10_000, 2), (64, 1_000, 2), (5, 96, 2), (3, 50, 4), (7, 200_000, 3)],
+)
+def test_chunking_of_eager_batches(T, n_faces, threads):
+    from jaxinterp._interpolate import CHUNK_FACES, _chunks
+
+    k, c = _chunks(T, n_faces, threads)
+    assert k * c >= T and (k - 1) * c < T  # no chunk only of padding
+    assert c <= max(1, CHUNK_FACES // n_faces) and k >= min(T, threads)
+
+
+def test_eager_batches_run_in_chunks(monkeypatch):
+    """An eager batch runs the compiled `vmap`-ed computation on chunks of its frames in threads
+    (`_in_chunks`): the frames and statistics are those of one `vmap`-ed call, also when the
+    last chunk is padded, and a run-time error in a chunk is Equinox's readable one."""
+    from jaxinterp import _interpolate
+    from jaxinterp._local_global import LocalGlobal
+
+    interp = interpolator("disk", "log")
+    ts = np.linspace(0.0, 1.0, 7)
+    whole = _interpolate._solve(interp, jnp.asarray(ts))
+    calls = []
+    real = _interpolate._in_chunks
+    monkeypatch.setattr(_interpolate, "CHUNK_FACES", 2 * interp.conn.n_faces)  # 2 frames a chunk
+    monkeypatch.setattr(_interpolate, "host_threads", lambda: 2)
+    monkeypatch.setattr(_interpolate, "_in_chunks", lambda *a: calls.append(a) or real(*a))
+    chunked = interp.solve(ts)
+    assert len(calls) == 1  # 4 chunks of 2 frames, the last one padded
+    np.testing.assert_allclose(np.asarray(chunked.vertices), np.asarray(whole.vertices), atol=1e-12)
+    for key, value in whole.stats.items():
+        np.testing.assert_allclose(np.asarray(chunked.stats[key]), np.asarray(value), atol=1e-12)
+    V0, V1, F = pair("disk")
+    failing = Interpolator(V0, V1, F, realize=LocalGlobal(max_steps=2))
+    with pytest.raises(eqx.EquinoxRuntimeError, match="did not converge"):
+        failing(ts[:4])
 
 
 # ------------------------------------------------------------------------------------------------
