@@ -432,9 +432,9 @@ CHUNK_FACES = 32_768
 
 
 def _chunks(n_frames: int, n_faces: int, threads: int) -> tuple[int, int]:
-    """`(k, c)`: an eager batch of `n_frames` runs as `k` chunks of `c` frames (the last padded),
-    `c` at most about `CHUNK_FACES / n_faces`, and as many chunks as threads at least (when there
-    are as many frames), about a multiple of them."""
+    """`(k, c)`: an eager batch of `n_frames` runs as `k` chunks of `c` frames (the last one
+    padded), `c <= max(1, CHUNK_FACES // n_faces)` and `k >= min(n_frames, threads)`; `k` is
+    the multiple of `threads` that this size needs, less any chunks that would be all padding."""
     most = max(1, CHUNK_FACES // n_faces)
     c = -(-n_frames // (threads * -(-n_frames // (threads * most))))
     return -(-n_frames // c), c
@@ -469,19 +469,18 @@ def _concatenate(frames: list[Frame], T: int) -> Frame:
     return jax.tree.map(lambda *xs: jnp.concatenate(xs)[:T], *frames)
 
 
-_FRAME_POOL: concurrent.futures.ThreadPoolExecutor | None = None
-_FRAME_POOL_LOCK = threading.Lock()
+_FRAME_POOLS: dict[int, concurrent.futures.ThreadPoolExecutor] = {}
+_FRAME_POOLS_LOCK = threading.Lock()
 
 
 def _frame_pool(threads: int) -> concurrent.futures.ThreadPoolExecutor:
     """The threads running an eager batch's chunks (not the host solver's pool, which they use)."""
-    global _FRAME_POOL
-    with _FRAME_POOL_LOCK:
-        if _FRAME_POOL is None or _FRAME_POOL._max_workers != threads:
-            _FRAME_POOL = concurrent.futures.ThreadPoolExecutor(
+    with _FRAME_POOLS_LOCK:
+        if threads not in _FRAME_POOLS:
+            _FRAME_POOLS[threads] = concurrent.futures.ThreadPoolExecutor(
                 max_workers=threads, thread_name_prefix="jaxinterp-frames"
             )
-        return _FRAME_POOL
+        return _FRAME_POOLS[threads]
 
 
 def _compiled_frames(treedef, dynamic: tuple[bool, ...], static: tuple) -> Callable:
