@@ -547,8 +547,8 @@ CACHE = _FactorCache()
 # Free the factors before the interpreter tears down their extension module.
 atexit.register(lambda: CACHE.clear(symbolic=True))
 
-_POOL: concurrent.futures.ThreadPoolExecutor | None = None
-_POOL_LOCK = threading.Lock()
+_POOLS: dict[tuple[str, int], concurrent.futures.ThreadPoolExecutor] = {}
+_POOLS_LOCK = threading.Lock()
 
 
 def host_threads() -> int:
@@ -575,14 +575,20 @@ def _map(fn: Callable, items: list, releases_gil: bool, pattern: _Pattern) -> li
     return [y for chunk in _pool().map(lambda c: [fn(x) for x in c], chunks) for y in chunk]
 
 
-def _pool() -> concurrent.futures.ThreadPoolExecutor:
-    global _POOL
-    with _POOL_LOCK:
-        if _POOL is None:
-            _POOL = concurrent.futures.ThreadPoolExecutor(
-                max_workers=host_threads(), thread_name_prefix="jaxinterp-host"
+def thread_pool(name: str, threads: int) -> concurrent.futures.ThreadPoolExecutor:
+    """The pool of `threads` threads named `jaxinterp-<name>`, made on first use. Work that waits
+    on another pool's tasks needs a pool of its own (the frames of an eager batch, `"frames"`,
+    wait on the host solves, `"host"`), or the waiting tasks could hold every thread."""
+    with _POOLS_LOCK:
+        if (name, threads) not in _POOLS:
+            _POOLS[name, threads] = concurrent.futures.ThreadPoolExecutor(
+                max_workers=threads, thread_name_prefix=f"jaxinterp-{name}"
             )
-        return _POOL
+        return _POOLS[name, threads]
+
+
+def _pool() -> concurrent.futures.ThreadPoolExecutor:
+    return thread_pool("host", host_threads())
 
 
 # --------------------------------------------------------------------------------------------------

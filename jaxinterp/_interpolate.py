@@ -29,10 +29,8 @@ Two guards surround the computation:
   the blend, the number of faces and the first face that fails.
 """
 
-import concurrent.futures
 import functools
 import logging
-import threading
 from collections.abc import Callable
 
 import equinox as eqx
@@ -46,7 +44,7 @@ from ._align import AbstractAlignment, Anchors, Centroid
 from ._blend import Blend, blend_jacobians, check_blend, face_jacobians, singular_values
 from ._connectivity import Connectivity, connectivity
 from ._face_errors import error_if_faces
-from ._host_solve import host_threads
+from ._host_solve import host_threads, thread_pool
 from ._intrinsic import edge_lengths
 from ._linear_solve import Cholesky
 from ._mesh import check_pair, validate_faces
@@ -404,8 +402,9 @@ def _dispatch(interp: Interpolator, t: Array | np.ndarray) -> Frame:
     if _is_traced(t, *leaves):  # under a transformation: `filter_jit` inlines
         return _solve(interp, t)
     dynamic = tuple(eqx.is_array(x) for x in leaves)
-    arrays = [x for x in leaves if eqx.is_array(x)]
-    key = (treedef, dynamic, tuple(x for x in leaves if not eqx.is_array(x)))
+    arrays = [x for x, d in zip(leaves, dynamic, strict=True) if d]
+    static = tuple(x for x, d in zip(leaves, dynamic, strict=True) if not d)
+    key = (treedef, dynamic, static)
     try:
         run = _COMPILED.get(key)
     except TypeError:  # an unhashable static leaf
@@ -413,7 +412,7 @@ def _dispatch(interp: Interpolator, t: Array | np.ndarray) -> Frame:
     if run is None:
         if len(_COMPILED) >= _COMPILED_MAX:
             del _COMPILED[next(iter(_COMPILED))]
-        run = _COMPILED[key] = _compiled_frames(treedef, dynamic, key[2])
+        run = _COMPILED[key] = _compiled_frames(treedef, dynamic, static)
     quiet = _QuietCallbackFailure()
     _CALLBACK_LOG.addFilter(quiet)
     try:
@@ -459,7 +458,8 @@ def _in_chunks(run: Callable, arrays: list, t: np.ndarray, n_faces: int) -> Fram
     if k == 1:
         return jax.block_until_ready(run(arrays, t))
     padded = np.concatenate([t, np.repeat(t[-1:], k * c - T)]).reshape(k, c)
-    outs = list(_frame_pool(threads).map(lambda ts: jax.block_until_ready(run(arrays, ts)), padded))
+    pool = thread_pool("frames", threads)  # not the host solver's pool, which they use
+    outs = list(pool.map(lambda ts: jax.block_until_ready(run(arrays, ts)), padded))
     return _concatenate(outs, T)
 
 
@@ -467,20 +467,6 @@ def _in_chunks(run: Callable, arrays: list, t: np.ndarray, n_faces: int) -> Fram
 def _concatenate(frames: list[Frame], T: int) -> Frame:
     """The first `T` frames of the chunks `frames`, in one dispatch."""
     return jax.tree.map(lambda *xs: jnp.concatenate(xs)[:T], *frames)
-
-
-_FRAME_POOLS: dict[int, concurrent.futures.ThreadPoolExecutor] = {}
-_FRAME_POOLS_LOCK = threading.Lock()
-
-
-def _frame_pool(threads: int) -> concurrent.futures.ThreadPoolExecutor:
-    """The threads running an eager batch's chunks (not the host solver's pool, which they use)."""
-    with _FRAME_POOLS_LOCK:
-        if threads not in _FRAME_POOLS:
-            _FRAME_POOLS[threads] = concurrent.futures.ThreadPoolExecutor(
-                max_workers=threads, thread_name_prefix="jaxinterp-frames"
-            )
-        return _FRAME_POOLS[threads]
 
 
 def _compiled_frames(treedef, dynamic: tuple[bool, ...], static: tuple) -> Callable:
