@@ -552,6 +552,8 @@ def _interpolate(args: argparse.Namespace) -> int:
             X, F, out / animation, values=values, fps=args.fps, titles=titles,
             texture_from=V0 if args.color == "texture" else None,
             label=f"|{args.color}_err|" if values is not None else None,
+            vmin=0.0, vmax=None if values is None else _color_max(values, args),
+            size=_animation_size(F.shape[0]),
         )  # fmt: skip
     _atomic_write_text(out / "report.json", json.dumps(report, indent=2) + "\n")
     (out / MANIFEST).unlink(missing_ok=True)  # the run is complete: report.json names it now
@@ -573,8 +575,9 @@ def _write_figures(out, V0, V1, F, X, ts, K, D, mid, args) -> None:
     fig = _plot._figure(figsize=(13.0, 4.2), layout="constrained")
     axes = fig.subplots(1, 3)
     _plot.frame_errors(X[mid], F, None, ax=axes[0], texture_from=V0, title=f"texture, t = {t:.3g}")
-    _plot.frame_errors(X[mid], F, K[mid], ax=axes[1], title="|K_err|")
-    _plot.frame_errors(X[mid], F, D[mid], ax=axes[2], title="|D_err|")
+    for ax, E, name in ((axes[1], K, "|K_err|"), (axes[2], D, "|D_err|")):
+        hi = _color_max(E, args)  # the animation's scale, so that the two can be compared
+        _plot.frame_errors(X[mid], F, E[mid], ax=ax, title=name, vmin=0.0, vmax=hi)
     fig.suptitle(f"{args.blend} blending, {args.realize}: frame {mid} (t = {t:.3g})")
     _save_figure(fig, out / "errors.png")
     fig = _plot.error_histograms(K[mid], D[mid], title=f"frame {mid} (t = {t:.3g})")
@@ -584,6 +587,27 @@ def _write_figures(out, V0, V1, F, X, ts, K, D, mid, args) -> None:
             V0, V1, X, ts, F, title=f"{args.blend} blending, {args.realize}"
         )
         _save_figure(fig, out / "curves.png")
+
+
+def _color_max(E, args) -> float | None:
+    """The run's upper colour limit of the absolute errors `E` `(T, F)`: `--color-max`, or the
+    largest finite value over all frames (`None` when every error is zero: the colour bar then
+    says "all faces 0")."""
+    import numpy as np
+
+    if args.color_max is not None:
+        return float(args.color_max)
+    finite = E[np.isfinite(E)]
+    hi = float(finite.max()) if finite.size else 0.0
+    return hi if hi > 0 else None
+
+
+def _animation_size(n_faces: int) -> float:
+    """The animation's frame size in inches (at 100 dpi): larger for finer meshes, so that their
+    faces stay visible (4 in up to 3000 faces, 6 in from 30000)."""
+    import numpy as np
+
+    return float(np.clip(4.0 + 2.0 * np.log10(max(n_faces, 1) / 3000.0), 4.0, 6.0))
 
 
 def _save_figure(fig, path: pathlib.Path) -> None:
@@ -856,6 +880,17 @@ def build_parser() -> argparse.ArgumentParser:
         help=(
             "what colours the animation's faces: |D_err| (default), |K_err|, a checkerboard "
             "texture of the source, or nothing"
+        ),
+    )
+    p.add_argument(
+        "--color-max",
+        type=_positive_float,
+        default=None,
+        metavar="X",
+        help=(
+            "the upper colour limit of |K_err| and |D_err| in errors.png and the animation"
+            " (default: their largest value over all frames of the run, one scale per error);"
+            " give the same X to runs that are to be compared by eye"
         ),
     )
     p.add_argument(

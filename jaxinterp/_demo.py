@@ -1,4 +1,4 @@
-r"""The demo: every blending and realization on a built-in figure and a built-in deformation.
+r"""The demo: several blendings and realizations on a built-in figure and a built-in deformation.
 
 `run_demo` meshes the built-in gingerbread figure (`jaxinterp.demo_mesh("figure", n_faces)`),
 deforms it (by default its Tutte embedding onto a circle of the same area, the paper's
@@ -6,7 +6,8 @@ high-distortion case, where log blending's smaller area error shows best; or an 
 deformation that raises its right arm and swings its left leg outwards), interpolates source and
 target with every requested blending (Alg. 1/2) and realization (Sec. 6.1), one batched
 `Interpolator` call per method, and writes the frames (OBJ), one animated GIF per method coloured
-by the area error `D_err` (Eq. 6) and a summary of the distortion errors at `t = 0.5`
+by the area error `D_err` (Eq. 6), figures of both errors `K_err`, `D_err` (Eq. 5-6) at
+`t = 0.5` and of their curves over `t`, and a summary of the distortion errors at `t = 0.5`
 (`summary.json`), whose table it also returns.
 """
 
@@ -133,6 +134,53 @@ def _format_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _write_figures(
+    out: pathlib.Path,
+    V0: np.ndarray,
+    V1: np.ndarray,
+    F: np.ndarray,
+    ts: np.ndarray,
+    mid: int,
+    frames_of: dict[str, np.ndarray],
+    n_frames: int,
+) -> list[str]:
+    """The demo's figures of every method (Sec. 7): the `t = 0.5` frames coloured by `|K_err|`
+    and by `|D_err|` (one grid each, one colour scale per error), the histograms of both errors
+    at `t = 0.5`, and the curves `log K(t)`, `log D(t)` of selected faces; one row per method in
+    the last two. Returns the files written, relative to `out`."""
+    from ._distortion import distortion_error
+    from ._plot import _figure, comparison_grid, distortion_curves, error_histograms
+
+    names = list(frames_of)
+    at_half = {tuple(name.split("_", 1)): X[mid] for name, X in frames_of.items()}
+    written = []
+    for error in ("K", "D"):
+        fig = comparison_grid(V0, V1, F, at_half, error=error, title=f"|{error}_err| at t = 0.5")
+        written.append(_save_png(fig, out / f"errors_{error}.png"))
+    hist = _figure(figsize=(8.0, 2.6 * len(names)), layout="constrained")
+    curves = _figure(figsize=(9.0, 3.0 * len(names)), layout="constrained")
+    hist_axes = hist.subplots(len(names), 2, squeeze=False)
+    curve_axes = curves.subplots(len(names), 2, squeeze=False)
+    for row, name in enumerate(names):
+        X = frames_of[name]
+        K_err, D_err = distortion_error(V0, V1, X[mid], F)
+        error_histograms(K_err, D_err, axes=list(hist_axes[row]))
+        curve_axes[row, 0].set_title(name, loc="left", fontsize=10)
+        distortion_curves(V0, V1, X[:n_frames], ts, F, axes=list(curve_axes[row]))
+        hist_axes[row, 0].set_ylabel(f"{name}\nfaces")
+    hist.suptitle("errors at t = 0.5")
+    written.append(_save_png(hist, out / "histograms.png"))
+    written.append(_save_png(curves, out / "curves.png"))
+    return written
+
+
+def _save_png(fig: Any, path: pathlib.Path) -> str:
+    tmp = path.with_name(f".{path.name}.tmp")
+    fig.savefig(tmp, dpi=90, format="png")
+    tmp.replace(path)
+    return path.name
+
+
 def run_demo(
     out_dir: str | pathlib.Path | None,
     *,
@@ -157,6 +205,9 @@ def run_demo(
       (and `frame_mid.obj`, the `t = 0.5` frame, when `n_frames` is even);
     - `{blend}_{realize}.gif`: an animation of the frames coloured by the signed `D_err`, with
       the same axes for all frames and the same colour scale for all methods;
+    - `errors_K.png`, `errors_D.png`: the `t = 0.5` frames of all methods side by side coloured
+      by `|K_err|` and `|D_err|`; `histograms.png`: both errors' histograms per method at
+      `t = 0.5`; `curves.png`: `log K(t)`, `log D(t)` of selected faces per method (Sec. 7);
     - `summary.json`: the setting, and per method the numbers of the table, its time and the
       file of its `t = 0.5` frame.
 
@@ -272,11 +323,12 @@ def run_demo(
                     cmap="coolwarm",
                     titles=[f"{name}  t = {t:.3f}" for t in ts],
                     fps=6,
-                    dpi=72,
-                    size=3.0,
+                    dpi=100,
+                    size=4.0,
                     label="D_err",
                 )
                 results[name]["gif"] = gif.relative_to(out).as_posix()
+            files["figures"] = _write_figures(out, V0, V1, F, ts, mid, frames_of, n_frames)
             files["write_seconds"] = time.perf_counter() - tic
             say(f"wrote frames, GIFs and summary to {out} in {files['write_seconds']:.2f} s")
 

@@ -103,6 +103,31 @@ def _limits(values: np.ndarray, vmin: float | None, vmax: float | None) -> tuple
     return vmin, vmax
 
 
+def _constant(values: np.ndarray) -> float | None:
+    """The value shared by every finite entry of `values`, or `None` when they differ (or none is
+    finite)."""
+    finite = values[np.isfinite(values)]
+    if finite.size and finite.min() == finite.max():
+        return float(finite[0])
+    return None
+
+
+def _colorbar(
+    fig: Figure, mappable: Any, values: np.ndarray, label: str | None, free: bool, **kwargs
+) -> None:
+    """A colour bar labelled `label`. When every face has the same value the label says so
+    ("all faces 0"), and when the limits were not both given (`free`: `_limits` widened a
+    meaningless empty range) the bar carries that one value as its only tick."""
+    cb = fig.colorbar(mappable, **kwargs)
+    c = _constant(values)
+    if c is not None:
+        if free:
+            cb.set_ticks([c])
+        label = f"{label or ''} (all faces {c:.3g})".strip()
+    if label:
+        cb.set_label(label)
+
+
 def _distortion(V0: np.ndarray, Vt: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """NumPy twin of `jaxinterp.distortion` (no JAX compilation for plotting): per-face
     `K = s1 / s2`, `D = s1 s2` of the Jacobian of `V0 -> Vt`; `Vt` may be `(..., V, 2)`."""
@@ -204,7 +229,7 @@ def _face_colors(
     cmap,
     norm,
     n_faces: int,
-    texture_colors: tuple[str, str] = ("#f2f2f2", "#4a6fa5"),
+    texture_colors: tuple[str, str] = ("#f0b44c", "#3d5a80"),
     shade: float = 0.7,
 ) -> np.ndarray:
     """RGBA per face: the colour map of `values`, darkened on the odd cells of `parity`; or the
@@ -311,10 +336,9 @@ def frame_errors(
     _set_extent(ax, V)
     if title is not None:
         ax.set_title(title)
-    if mappable is not None and colorbar:
-        cb = fig.colorbar(mappable, ax=ax, shrink=0.85)
-        if label:
-            cb.set_label(label)
+    if mappable is not None and colorbar and vals is not None:
+        free = vmin is None or vmax is None
+        _colorbar(fig, mappable, vals, label, free, ax=ax, shrink=0.85)
     return fig
 
 
@@ -337,7 +361,9 @@ def error_histograms(
     - `axes`: two Axes to draw on; default a new Figure with two side by side.
     - `title`: a title over both.
 
-    **Returns:** the Figure; its first Axes shows `K_err`, the second `D_err`, one bar per bin.
+    **Returns:** the Figure; its first Axes shows `K_err`, the second `D_err`, one bar per bin
+    on a logarithmic count axis (the mass of small errors sits in the first bins); an error that
+    has the same value on every face is written out instead of drawn as one bar.
     """
     K = np.asarray(K_err, dtype=np.float64).ravel()
     D = np.asarray(D_err, dtype=np.float64).ravel()
@@ -350,15 +376,30 @@ def error_histograms(
         if len(axes) != 2:
             raise ValueError(f"axes must be two Axes, got {len(axes)}")
         fig = cast("Figure", axes[0].figure)
+    from matplotlib.ticker import MaxNLocator, ScalarFormatter
+
     bar = "|{}|" if absolute else "{}"
     for ax, x, name, color in (
         (axes[0], K, "K_err", "tab:purple"),
         (axes[1], D, "D_err", "tab:green"),
     ):
         x = x[np.isfinite(x)]
-        ax.hist(x, bins=bins, color=color, alpha=0.85)
         ax.set_xlabel(bar.format(name))
         ax.set_ylabel("faces")
+        c = _constant(x)
+        if c is not None:  # one value: a single bar of a made-up width says less than words
+            ax.text(0.5, 0.5, f"all {x.size} faces: {c:.3g}", ha="center", va="center",
+                    transform=ax.transAxes)  # fmt: skip
+            ax.set_xticks([])
+            ax.set_yticks([])
+        elif x.size:
+            ax.hist(x, bins=bins, color=color, alpha=0.85)
+            ax.set_yscale("log")  # the mass sits in the first bins: a log axis shows the tail
+            ax.set_ylim(bottom=0.7)
+            ax.xaxis.set_major_locator(MaxNLocator(nbins=5))
+            formatter = ScalarFormatter()
+            formatter.set_powerlimits((-2, 3))  # small errors as "1e-4" once, not 0.00050...
+            ax.xaxis.set_major_formatter(formatter)
         if x.size:
             ax.set_title(f"mean {x.mean():.3g}, max {np.abs(x).max():.3g}", fontsize=9)
     if title is not None:
@@ -738,9 +779,7 @@ def save_animation(
 
             cax = fig.add_axes((size / fig.get_figwidth() - 0.02, 0.1, 0.035, 0.75))
             sm = ScalarMappable(norm=norm, cmap=cm)
-            cb = fig.colorbar(sm, cax=cax)
-            if label:
-                cb.set_label(label)
+            _colorbar(fig, sm, vals.ravel(), label, vmin is None or vmax is None, cax=cax)
     title = ax.set_title("")
 
     def render(i: int) -> np.ndarray:

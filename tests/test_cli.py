@@ -215,8 +215,8 @@ def test_help_explains_every_option(capsys):
     text = capsys.readouterr().out
     for option in (
         "--frames", "--blend", "--realize", "--out", "--t", "--force", "--format",
-        "--no-animation", "--no-figures", "--color", "--fps", "--frame-format", "--batch",
-        "--progress", "report.json",
+        "--no-animation", "--no-figures", "--color", "--color-max", "--fps", "--frame-format",
+        "--batch", "--progress", "report.json",
     ):  # fmt: skip
         assert option in text
     for sub, options in (
@@ -228,6 +228,21 @@ def test_help_explains_every_option(capsys):
         text = capsys.readouterr().out
         assert exc.value.code == 0 and "usage: jaxinterp " + sub in text
         assert all(o in text for o in options)
+
+
+def test_one_colour_scale_per_run():
+    """errors.png and the animation share the run's scale: the largest error over all frames, or
+    `--color-max`; an all-zero error has no made-up scale (the colour bar says "all faces 0")."""
+    import argparse
+
+    from jaxinterp._cli import _animation_size, _color_max
+
+    E = np.array([[0.0, 0.1], [0.3, np.nan]])
+    assert _color_max(E, argparse.Namespace(color_max=None)) == 0.3
+    assert _color_max(E, argparse.Namespace(color_max=2.0)) == 2.0
+    assert _color_max(np.zeros((3, 4)), argparse.Namespace(color_max=None)) is None
+    assert _animation_size(100) == 4.0 and _animation_size(10**6) == 6.0
+    assert 4.0 < _animation_size(9000) < 6.0
 
 
 def test_demo_runs_the_full_demo(tmp_path, monkeypatch, capsys):

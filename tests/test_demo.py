@@ -56,6 +56,20 @@ def test_demo_gifs_have_one_frame_per_time(demo):
             assert im.n_frames == 3
 
 
+def test_demo_figures_show_both_errors(demo):
+    """Besides the D_err animations, the demo shows K_err and D_err at t = 0.5, their histograms
+    and the K(t), D(t) curves, of every method."""
+    from PIL import Image
+
+    out, result, _ = demo
+    figures = ["errors_K.png", "errors_D.png", "histograms.png", "curves.png"]
+    assert result["summary"]["figures"] == figures
+    for name in figures:
+        with Image.open(out / name) as im:
+            pixels = np.asarray(im.convert("L"), dtype=np.float64)
+        assert pixels.shape[0] > 100 and pixels.var() > 10, name
+
+
 def test_summary_matches_the_written_frames(demo):
     out, result, lines = demo
     summary = json.loads((out / "summary.json").read_text())

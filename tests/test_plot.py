@@ -138,6 +138,34 @@ def test_error_histograms(pair, tmp_path):
         lo, hi = ax.patches[0].get_x(), ax.patches[-1].get_x() + ax.patches[-1].get_width()
         np.testing.assert_allclose([lo, hi], [np.abs(x).min(), np.abs(x).max()])
     assert png_variance(fig, tmp_path / "hist.png") > 10
+    for ax in fig.axes:  # counts on a log axis; ticks that do not run together
+        assert ax.get_yscale() == "log"
+        assert len(ax.get_xticks()) <= 7
+
+
+def test_error_histograms_of_small_and_constant_errors(pair, tmp_path):
+    """Errors of 1e-4 are labelled with a common power of ten (no "0.00050.0010..."), and an
+    error that is zero on every face says so instead of drawing one bar of made-up width."""
+    V0, _, F = pair
+    D = np.random.default_rng(1).uniform(0, 3e-3, size=len(F))
+    fig = plot.error_histograms(np.zeros(len(F)), D)
+    axK, axD = fig.axes
+    assert not axK.patches
+    assert [t.get_text() for t in axK.texts] == [f"all {len(F)} faces: 0"]
+    fig.canvas.draw()
+    labels = [t.get_text() for t in axD.get_xticklabels() if t.get_text()]
+    assert labels and all(len(text) <= 6 for text in labels), labels
+    assert axD.xaxis.get_offset_text().get_text().replace("\u2212", "-") == "1e-3"
+
+
+def test_constant_errors_say_so_on_the_colour_bar(pair, tmp_path):
+    V0, _, F = pair
+    fig = plot.frame_errors(V0, F, np.zeros(len(F)), label="|K_err|")
+    cbar_ax = fig.axes[1]
+    assert "(all faces 0)" in cbar_ax.get_ylabel()
+    assert list(cbar_ax.get_yticks()) == [0.0]
+    fig = plot.frame_errors(V0, F, np.linspace(0, 1, len(F)), label="|K_err|")
+    assert fig.axes[1].get_ylabel() == "|K_err|"
 
 
 def test_distortion_curves(pair, frames, tmp_path):
