@@ -23,6 +23,7 @@ A symmetric positive-definite 2x2 metric `g` is handled in the same way through 
 
 from typing import Literal, TypeAlias
 
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int
 
@@ -267,6 +268,7 @@ def affine_jacobians(E0: Float[Array, "F 2 2"], E1: Float[Array, "F 2 2"]) -> Fl
     return E1 @ (adj / det[:, None, None])
 
 
+@jax.jit  # one compiled program for a concrete mesh (set-up), inlined under a trace
 def face_jacobians(
     V0: Float[ArrayLike, "V 2"], V1: Float[ArrayLike, "V 2"], F: Int[ArrayLike, "F 3"]
 ) -> Float[Array, "F 2 2"]:
