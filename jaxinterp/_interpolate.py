@@ -47,7 +47,7 @@ from ._face_errors import error_if_faces
 from ._host_solve import host_threads, thread_pool
 from ._intrinsic import edge_lengths
 from ._linear_solve import Cholesky
-from ._mesh import check_pair, validate_faces
+from ._mesh import Mesh, check_pair, check_same_faces, validate_faces
 from ._realization import AbstractRealization, realization
 from ._scale import working_scale
 from ._soup import soup_triangles, triangle_areas
@@ -94,9 +94,10 @@ class Interpolator(eqx.Module):
 
     **Arguments:**
 
-    - `V0`, `V1`: source and target vertices `(V, 2)`; the same faces, no face flipped or
-      degenerate in the target (its Jacobian has no logarithm).
-    - `F`: faces `(F, 3)`; re-oriented counter-clockwise with respect to `V0`.
+    - `V0`, `V1`: source and target vertices `(V, 2)`, or `jaxinterp.Mesh` objects; the same
+      faces, no face flipped or degenerate in the target (its Jacobian has no logarithm).
+    - `F`: faces `(F, 3)`; re-oriented counter-clockwise with respect to `V0`. Optional when
+      `V0` or `V1` is a `Mesh` (its faces; faces given twice must be equal).
     - `blend`: `"log"` (Eq. 3, 12, 16), `"linear"` (Eq. 2, 13, 15) or `"sqrt"` (Eq. 4, 14, 17).
     - `realize`: `"lscm"`, `"arap"`, `"aeap"`, `"baxter"`, `"bff"`, `"cetm"`, or a realization
       object with its options (e.g. `jaxinterp.LSCM(solver=jaxinterp.CG(rtol=1e-12))`).
@@ -138,20 +139,19 @@ class Interpolator(eqx.Module):
 
     def __init__(
         self,
-        V0: Float[ArrayLike, "V 2"],
-        V1: Float[ArrayLike, "V 2"],
-        F: Int[ArrayLike, "F 3"],
+        V0: Float[ArrayLike, "V 2"] | Mesh,
+        V1: Float[ArrayLike, "V 2"] | Mesh,
+        F: Int[ArrayLike, "F 3"] | None = None,
         blend: Blend = "log",
         realize: str | AbstractRealization = "lscm",
         align: AbstractAlignment | None = None,
         *,
         check_memory: bool = True,
     ):
+        V0, V1, F = _unpack_meshes(V0, V1, F)
         self.blend = check_blend(blend)
         self.realization = realization(realize)
         self.check_memory = bool(check_memory)
-        if _is_traced(F):
-            raise ValueError("F must be a concrete integer array (connectivity is static)")
         if self.check_memory and not _is_traced(V0, V1) and np.ndim(V0) == np.ndim(F) == 2:
             # From the shapes alone, before the validation allocates anything of the mesh's size.
             _memory.check_interpolation_memory(
@@ -184,6 +184,11 @@ class Interpolator(eqx.Module):
         self.V0 = jnp.asarray(V0)
         self.V1 = jnp.asarray(V1)
         self.J = face_jacobians(self.V0, self.V1, self.conn.F)
+
+    def __hash__(self) -> int:
+        # By identity, so that an interpolator is a valid callable for `jax.jit(interp)` (JAX keys
+        # its compiled functions by the callable; Equinox's hash of the fields fails on arrays).
+        return id(self)
 
     @property
     def F(self) -> Int[Array, "F 3"]:
@@ -247,6 +252,23 @@ class Interpolator(eqx.Module):
     def __call__(self, t: Float[ArrayLike, "*T"], *, devices=None) -> Float[Array, "*T V 2"]:
         # Through the class: Equinox wraps a method looked up on the instance (~30 us a call).
         return Interpolator.solve(self, t, devices=devices).vertices
+
+
+def _unpack_meshes(V0, V1, F) -> tuple:
+    """`(V0, V1, F)` from arrays or `jaxinterp.Mesh` objects: a mesh gives its vertices, and its
+    faces stand for `F` when `F` is not given; every face array given must be the same."""
+    faces = [(name, m.faces) for name, m in (("V0", V0), ("V1", V1)) if isinstance(m, Mesh)]
+    if F is not None:
+        faces.insert(0, ("F", F))
+    if not faces:
+        raise ValueError("F is required unless V0 or V1 is a jaxinterp.Mesh (which has faces)")
+    (first, F), *others = faces
+    if _is_traced(F):
+        raise ValueError("F must be a concrete integer array (connectivity is static)")
+    for name, other in others:
+        check_same_faces(np.asarray(F), other, names=(f"the faces of {first}", name))
+    V0, V1 = (m.vertices if isinstance(m, Mesh) else m for m in (V0, V1))
+    return V0, V1, F
 
 
 # ------------------------------------------------------------------------------------------------
@@ -529,10 +551,10 @@ def _sharded_solver(mesh):
 
 
 def interpolate(
-    V0: Float[ArrayLike, "V 2"],
-    V1: Float[ArrayLike, "V 2"],
-    F: Int[ArrayLike, "F 3"],
-    t: Float[ArrayLike, "*T"],
+    V0: Float[ArrayLike, "V 2"] | Mesh,
+    V1: Float[ArrayLike, "V 2"] | Mesh,
+    F: Int[ArrayLike, "F 3"] | None = None,
+    t: Float[ArrayLike, "*T"] | None = None,
     blend: Blend = "log",
     realize: str | AbstractRealization = "lscm",
     align: AbstractAlignment | None = None,
@@ -541,8 +563,12 @@ def interpolate(
 ) -> Float[Array, "*T V 2"]:
     """The one-off form of `Interpolator(V0, V1, F, blend, realize, align)(t)`.
 
-    Differentiable with respect to `V0`, `V1` and `t` (`F` must stay concrete).
+    Differentiable with respect to `V0`, `V1` and `t` (`F` must stay concrete). With
+    `jaxinterp.Mesh` objects for `V0` and `V1`, `F` may be left out: `interpolate(mesh0, mesh1,
+    t=0.5)`.
     """
+    if t is None:
+        raise ValueError("t is required: interpolate(V0, V1, F, t) or interpolate(m0, m1, t=t)")
     interp = Interpolator(
         V0, V1, F, blend=blend, realize=realize, align=align, check_memory=check_memory
     )

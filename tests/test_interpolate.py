@@ -254,6 +254,45 @@ def test_jit_vmap_grad_over_t():
         jax.block_until_ready(batched(jnp.asarray([0.2, np.nan])))
 
 
+def test_jax_transformations_of_the_interpolator_itself():
+    """An interpolator is a valid `jax.jit` callable and a valid argument of a jitted function,
+    and `vmap` of a gradient runs over a batch of target poses; all equal the eager frames."""
+    V0, V1, F, W, _, dV1 = grad_setup()
+    interp = Interpolator(V0, V1, F, blend="log")
+    eager = np.asarray(interp(0.3))
+    np.testing.assert_allclose(np.asarray(jax.jit(interp)(0.3)), eager, rtol=0, atol=1e-12)
+    as_argument = jax.jit(lambda interp_, t: interp_(t))(interp, 0.3)
+    np.testing.assert_allclose(np.asarray(as_argument), eager, rtol=0, atol=1e-12)
+
+    fn = value_and_grad("log")  # W . interpolate(V0, V1, F, t), compiled above
+    poses = np.stack([V1, V1 + 1e-2 * dV1, V1 - 1e-2 * dV1])
+    grad_V1 = lambda P: fn(jnp.asarray(V0), P, jnp.asarray(GRAD_T))[1][1]
+    batched = np.asarray(jax.jit(jax.vmap(grad_V1))(jnp.asarray(poses)))
+    for k, P in enumerate(poses):
+        np.testing.assert_allclose(batched[k], np.asarray(grad_V1(jnp.asarray(P))), atol=1e-10)
+
+
+def test_meshes_are_accepted_for_vertices_and_faces():
+    """`Interpolator(mesh0, mesh1)` and `interpolate(mesh0, mesh1, t=...)` take the faces from
+    the meshes; faces given twice must agree, and without a mesh `F` is required."""
+    import jaxinterp as ji
+
+    V0, V1, F = pair("grid")
+    m0, m1 = ji.Mesh(V0, F), ji.Mesh(V1, F)
+    reference = np.asarray(interpolator("grid")(0.4))
+    np.testing.assert_array_equal(np.asarray(Interpolator(m0, m1)(0.4)), reference)
+    np.testing.assert_array_equal(np.asarray(Interpolator(m0, V1, F)(0.4)), reference)
+    np.testing.assert_array_equal(np.asarray(interpolate(m0, m1, t=0.4)), reference)
+    F_other = np.asarray(F).copy()
+    F_other[[0, 1]] = F_other[[1, 0]]
+    with pytest.raises(ValueError, match="the faces of F and V1 do not share connectivity"):
+        Interpolator(V0, m1, F_other)
+    with pytest.raises(ValueError, match="F is required"):
+        Interpolator(V0, V1)
+    with pytest.raises(ValueError, match="t is required"):
+        interpolate(m0, m1)
+
+
 # ------------------------------------------------------------------------------------------------
 # Times: validation and extrapolation
 
