@@ -254,7 +254,7 @@ class Interpolator(eqx.Module):
         return Interpolator.solve(self, t, devices=devices).vertices
 
 
-def _unpack_meshes(V0, V1, F) -> tuple:
+def _unpack_meshes(V0, V1, F) -> tuple[ArrayLike, ArrayLike, ArrayLike]:
     """`(V0, V1, F)` from arrays or `jaxinterp.Mesh` objects: a mesh gives its vertices, and its
     faces stand for `F` when `F` is not given; every face array given must be the same."""
     faces = [(name, m.faces) for name, m in (("V0", V0), ("V1", V1)) if isinstance(m, Mesh)]
