@@ -59,14 +59,18 @@ def _one_line(err: BaseException) -> str:
     return text or type(err).__name__
 
 
-def _progress(done: int, total: int, start: float, enabled: bool, width: int = 30) -> None:
+def _progress(
+    done: int, total: int, start: float, enabled: bool, note: str = "", width: int = 30
+) -> None:
+    """The progress bar on stderr, rewritten in place; `note` says what is under way."""
     if not enabled:
         return
     frac = done / total if total else 1.0
     bar = "#" * round(width * frac) + "." * (width - round(width * frac))
     elapsed = time.perf_counter() - start
     end = "\n" if done >= total else ""
-    sys.stderr.write(f"\r[{bar}] {done}/{total} frames  {elapsed:6.1f} s{end}")
+    note = f"  ({note})" if note else ""
+    sys.stderr.write(f"\r[{bar}] {done}/{total} frames  {elapsed:6.1f} s{note:<40}{end}")
     sys.stderr.flush()
 
 
@@ -256,7 +260,8 @@ def _solve_frames(interp, ts, batch: int, progress: bool, todo=None, on_batch=No
     batch = max(1, min(batch, max(len(todo), 1)))
     start = time.perf_counter()
     frames, stats = [], []
-    _progress(done, T, start, progress)
+    # The first batch compiles the frame function (once per mesh size, realization and batch).
+    _progress(done, T, start, progress, "compiling and solving the first batch")
     for lo in range(0, len(todo), batch):
         idx = todo[lo : lo + batch]
         chunk = np.asarray([ts[i] for i in idx], dtype=np.float64)

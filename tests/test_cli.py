@@ -74,6 +74,7 @@ def test_interpolate_writes_frames_animation_figures(interpolated, work):
     )
     assert "wrote 3 frame(s)" in proc.stdout
     assert "3/3 frames" in proc.stderr  # the progress bar
+    assert "(compiling and solving the first batch)" in proc.stderr
     from PIL import Image
 
     with Image.open(out / "animation.gif") as im:
