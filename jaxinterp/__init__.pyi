@@ -69,8 +69,9 @@ from ._align import (
 from ._linear_solve import CG as CG, Cholesky as Cholesky, SolveStats as SolveStats
 from ._fixed_point import Anderson as Anderson, FixedPointIteration as FixedPointIteration
 
-# frame: the interpolation itself
+# frame: the interpolation itself, and the compiled programs kept between processes
 from ._interpolate import Frame as Frame, Interpolator as Interpolator, interpolate as interpolate
+from ._cache import use_compilation_cache as use_compilation_cache
 
 # plots
 from . import plot as plot

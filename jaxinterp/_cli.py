@@ -50,7 +50,10 @@ class InputError(Exception):
 def _jax():
     import jax
 
+    from ._cache import use_compilation_cache
+
     jax.config.update("jax_enable_x64", True)
+    use_compilation_cache()  # compiled programs kept for the next run (JAXINTERP_CACHE_DIR)
     return jax
 
 

@@ -1,6 +1,10 @@
-"""Shared test set-up: float64, strict dtype promotion, and the named meshes."""
+"""Shared test set-up: float64, strict dtype promotion, the named meshes, and one compilation
+cache for the command-line runs of the session (in a temporary folder, never the user's)."""
 
+import os
 import pathlib
+import shutil
+import tempfile
 
 import jax
 import numpy as np
@@ -8,6 +12,17 @@ import pytest
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
+
+
+def pytest_configure(config):
+    # The CLI subprocesses share compiled programs through it (`jaxinterp._cache`).
+    config._jaxinterp_cache = tempfile.mkdtemp(prefix="jaxinterp-xla-")
+    os.environ["JAXINTERP_CACHE_DIR"] = config._jaxinterp_cache
+
+
+def pytest_unconfigure(config):
+    shutil.rmtree(getattr(config, "_jaxinterp_cache", ""), ignore_errors=True)
+
 
 DATA = pathlib.Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
