@@ -10,8 +10,9 @@ calls it once, before the first frame:
     ji.use_compilation_cache("/scratch/xla")   # a folder of your choice
 
 `JAXINTERP_CACHE_DIR` moves the folder, or turns the cache off with `off`; remove the folder to
-clear it. JAX does not store programs that contain host callbacks (`jax.pure_callback`, which
-the CPU host factorization uses): those are compiled in every process.
+clear it. JAX does not store programs that contain host callbacks (`jax.pure_callback`: the CPU
+host factorization, and Equinox's run-time checks `equinox.error_if`): those are compiled in
+every process.
 """
 
 from __future__ import annotations
