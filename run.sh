@@ -27,7 +27,9 @@ case "$job" in
         .venv/bin/ruff format --check jaxinterp tests benchmarks notebooks
         .venv/bin/ruff check jaxinterp tests benchmarks notebooks
         .venv/bin/mypy jaxinterp
-        exec .venv/bin/python -m pytest "$@"
+        # Two or more workers (one per core), each test file on one of them, so that a module's
+        # shared compiled interpolators are compiled once.
+        exec .venv/bin/python -m pytest -n auto --dist loadfile "$@"
         ;;
     *)
         echo "usage: bash run.sh demo|test [ARGS...]" >&2
