@@ -193,6 +193,15 @@ def tight_solver() -> LinearSolver:
     return default_solver(rtol=1e-12)
 
 
+def _direct_residual_bound(dtype) -> float:
+    """The relative residual above which a direct solve counts as failed: `1e-6` in float64; in
+    lower precision the residual of the correctly rounded solution itself is about `eps` times the
+    condition number, so `sqrt(eps)` (3.5e-4 in float32). A failed factorization gives a residual
+    of order one or a non-finite one."""
+    eps = float(jnp.finfo(dtype).eps)
+    return max(1e-6, eps**0.5)
+
+
 def spd_solve(
     matvec: Callable[[Array], Array],
     b: Float[Array, "..."],
@@ -214,7 +223,7 @@ def spd_solve(
     r = b - matvec(x)
     b_norm = jnp.sqrt(_vdot(b, b))
     rel = jnp.sqrt(_vdot(r, r)) / jnp.where(b_norm > 0, b_norm, 1.0)
-    converged = jnp.isfinite(rel) & (rel < 1e-6)
+    converged = jnp.isfinite(rel) & (rel < _direct_residual_bound(b.dtype))
     x = eqx.error_if(
         x, ~converged, "the sparse direct solve failed (the matrix is singular or not finite)"
     )
