@@ -17,6 +17,7 @@ angle. Both rules are part of the differentiable computation.
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float, Int
 
 from ._scale import power_of_two_scale
@@ -107,6 +108,17 @@ class Anchors(AbstractAlignment):
 
     vertex: int = eqx.field(static=True)
     edge: tuple[int, int] = eqx.field(static=True)
+
+    def __check_init__(self):
+        ok = lambda i: isinstance(i, int | np.integer) and not isinstance(i, bool)
+        edge = self.edge
+        if not ok(self.vertex) or not (
+            isinstance(edge, tuple | list) and len(edge) == 2 and all(ok(i) for i in edge)
+        ):
+            raise ValueError(
+                f"Anchors needs an integer vertex index and an edge of two integer vertex"
+                f" indices, got vertex={self.vertex!r}, edge={edge!r}"
+            )
 
     def __call__(self, X, V0, V1, F, t):
         i, j = self.edge

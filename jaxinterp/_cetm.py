@@ -61,6 +61,7 @@ from ._intrinsic import (
 from ._laplacian import EdgeLaplacian, solve_pinned
 from ._linear_solve import CG, Cholesky, LinearSolver, tight_solver
 from ._lscm import lscm
+from ._options import check_integer, check_tolerance
 from ._realization import AbstractRealization
 
 
@@ -280,6 +281,10 @@ class CETM(AbstractRealization):
     newton_solver: LinearSolver = eqx.field(default_factory=_newton_default)
     solver: LinearSolver = eqx.field(default_factory=tight_solver)
     throw: bool = eqx.field(static=True, default=True)
+
+    def __check_init__(self):
+        check_tolerance("CETM", "atol", self.atol)
+        check_integer("CETM", "max_steps", self.max_steps, 1)
 
     def __call__(self, interp, t):
         conn = interp.conn

@@ -33,6 +33,8 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+from . import _run_record
+
 PROG = "jaxinterp"
 BLENDS = ("log", "linear", "sqrt")
 REALIZATIONS = ("lscm", "arap", "aeap", "baxter", "bff", "cetm")
@@ -102,26 +104,6 @@ def _fsync(path: pathlib.Path) -> None:
         os.close(fd)
 
 
-# The temporary names of the atomic writers: `.NAME.HEX.tmp` (`save_mesh`, `_atomic_write_text`)
-# and `.STEM.HEX.tmp.SUFFIX` (figures, `_plot.save_animation`).
-_TEMP_RE = re.compile(r"^\.(?P<base>.+)\.[0-9a-f]{8,}\.tmp(?P<suffix>\.[A-Za-z0-9]+)?$")
-
-
-def _remove_temp_files(out: pathlib.Path, names: Sequence[str]) -> list[str]:
-    """Delete the temporary files that an interrupted run writing `names` into `out` left."""
-    wanted = set(names)
-    removed = []
-    for p in out.iterdir():
-        m = _TEMP_RE.match(p.name)
-        if m is None or not p.is_file():
-            continue
-        base, suffix = m.group("base"), m.group("suffix") or ""
-        if base in wanted or base + suffix in wanted:
-            p.unlink()
-            removed.append(p.name)
-    return removed
-
-
 def _number(x: Any) -> Any:
     """A NumPy/JAX scalar as a JSON-safe Python number (bool, int, float; NaN/Inf as None)."""
     import numpy as np
@@ -143,16 +125,14 @@ def _check_exists(path: pathlib.Path, what: str) -> None:
 
 
 def _planar(V, path: pathlib.Path):
-    """Drop a constant z column (as `load_mesh` does); refuse a non-planar file."""
-    import numpy as np
+    """Drop a constant z column; refuse a non-planar file: the library's own rule
+    (`jaxinterp._mesh.PLANAR_RTOL`, relative to the bounding box, as `load_mesh` applies)."""
+    from ._mesh import _check_vertices
 
-    if V.shape[1] == 3:
-        z = V[:, 2]
-        scale = float(np.ptp(V[:, :2], axis=0).max()) if len(V) else 1.0
-        if len(z) and np.ptp(z) > 1e-9 * max(scale, 1.0):
-            raise InputError(f"{path}: the mesh is not planar (z varies by {np.ptp(z):.3g})")
-        V = V[:, :2]
-    return np.ascontiguousarray(V, dtype=np.float64)
+    try:
+        return _check_vertices(V, str(path))
+    except ValueError as err:
+        raise InputError(_one_line(err)) from None
 
 
 def _load_raw(path: pathlib.Path, what: str):
@@ -216,13 +196,37 @@ def _errors_of_frames(V0, V1, frames, F):
 
 
 def _frame_summary(K, D, flip) -> dict[str, Any]:
-    return {
+    """Mean and max `|K_err|`, `|D_err|` and the flipped faces of a frame; a value that is not
+    finite (a face collapsed in the frame has an infinite distortion) is `None`, and
+    `"null_reason"` says why (report.json is strict JSON)."""
+    row = {
         "mean_abs_K_err": float(K.mean()),
         "max_abs_K_err": float(K.max()),
         "mean_abs_D_err": float(D.mean()),
         "max_abs_D_err": float(D.max()),
         "flipped_faces": int(flip.sum()),
     }
+    return _nulls(row)
+
+
+def _nulls(row: dict[str, Any]) -> dict[str, Any]:
+    bad = [k for k, v in row.items() if isinstance(v, float) and not math.isfinite(v)]
+    if bad:
+        for k in bad:
+            row[k] = None
+        row["null_reason"] = (
+            f"{', '.join(bad)} not finite: a face of the frame is collapsed (zero area), so its"
+            " distortion is infinite"
+        )
+    return row
+
+
+def _g(x: Any) -> str:
+    return "n/a" if x is None else f"{x:.4g}"
+
+
+def _cell(x: Any) -> str:
+    return f"{'n/a':>12}" if x is None else f"{x:12.6g}"
 
 
 def _table(rows: list[dict[str, Any]], first: str) -> str:
@@ -233,8 +237,8 @@ def _table(rows: list[dict[str, Any]], first: str) -> str:
     lines = [head]
     for r in rows:
         lines.append(
-            f"{r['_label']:>14} {r['mean_abs_K_err']:12.6g} {r['max_abs_K_err']:12.6g}"
-            f" {r['mean_abs_D_err']:12.6g} {r['max_abs_D_err']:12.6g} {r['flipped_faces']:8d}"
+            f"{r['_label']:>14} {_cell(r['mean_abs_K_err'])} {_cell(r['max_abs_K_err'])}"
+            f" {_cell(r['mean_abs_D_err'])} {_cell(r['max_abs_D_err'])} {r['flipped_faces']:8d}"
         )
     return "\n".join(lines)
 
@@ -285,6 +289,9 @@ def _run_interpolation(interp, ts, batch: int, progress: bool, **kwargs):
     except InputError:
         raise
     except Exception as err:  # equinox run-time errors (non-convergence, invalid lengths)
+        from ._interpolate import raise_if_interrupted
+
+        raise_if_interrupted(err)  # a Ctrl-C that landed in a host callback
         if progress:
             sys.stderr.write("\n")
         if isinstance(err, ValueError | RuntimeError) or type(err).__name__.endswith(
@@ -302,13 +309,13 @@ def _run_interpolation(interp, ts, batch: int, progress: bool, **kwargs):
 # ------------------------------------------------------------------------------------------------
 # resuming an interrupted run
 
-# Written (atomically) into the output folder when a run starts, removed when it completes: it
-# tells `--resume` which run the frames there belong to when report.json is not written yet.
-MANIFEST = ".jaxinterp-run.json"
+# The run's record in its output folder (`jaxinterp._run_record`): the inputs' content hashes,
+# the options, and every file the run wrote with its content hash.
+MANIFEST = _run_record.MANIFEST
 
 
-def _run_identity(args, ts, n_vertices: int, n_faces: int) -> dict[str, Any]:
-    """What a resumed run must share with the run it finishes."""
+def _run_options(args, ts, n_vertices: int, n_faces: int) -> dict[str, Any]:
+    """The options a resumed run must share with the run it finishes."""
     return {
         "blend": args.blend,
         "realize": args.realize,
@@ -319,53 +326,36 @@ def _run_identity(args, ts, n_vertices: int, n_faces: int) -> dict[str, Any]:
     }
 
 
-def _report_identity(report: dict[str, Any]) -> dict[str, Any]:
-    frames = report["frames"]
-    return {
-        "blend": report["blend"],
-        "realize": report["realize"],
-        "frame_format": pathlib.Path(frames[0]["file"]).suffix[1:] if frames else None,
-        "t": [float(r["t"]) for r in frames],
-        "n_vertices": report["n_vertices"],
-        "n_faces": report["n_faces"],
-    }
-
-
-def _check_resumable(out: pathlib.Path, mine: dict[str, Any], frame_names) -> dict | None:
-    """Refuse to resume into a folder whose frames another run (other times, blend, ...) wrote.
-
-    The run that wrote `out` is named by its manifest (a run that did not complete) or else by
-    its report.json (a completed run). Returns that report when it describes this very run (its
-    solver statistics are kept for the frames that are not recomputed), else `None`."""
-    report = identity = None
-    try:
-        report = json.loads((out / "report.json").read_text(encoding="utf-8"))
-        report_identity = _report_identity(report)
-    except (OSError, ValueError, KeyError, TypeError, IndexError, AttributeError):
-        report = report_identity = None
-    try:
-        identity = json.loads((out / MANIFEST).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        identity = report_identity
+def _check_resumable(
+    out: pathlib.Path, mine: dict[str, Any], frame_names, manifest: dict[str, Any] | None
+) -> tuple[dict | None, dict[str, str]]:
+    """Refuse to resume into a folder whose frames another run (other inputs, times, blend,
+    ...) wrote, saying what differs. Returns `(report, kept)`: the earlier report.json when the
+    recorded run completed (its solver statistics are kept for the frames not recomputed), and
+    the files the manifest records with their current content."""
     has_frames = any((out / n).exists() for n in frame_names)
-    if not isinstance(identity, dict):
+    if manifest is None:
         if has_frames:
             raise InputError(
-                f"--resume: cannot tell which run wrote the frames in {out} (no report.json and"
-                f" no {MANIFEST}); rerun with --force to recompute them"
+                f"--resume: cannot tell which run wrote the frames in {out} (no {MANIFEST} of"
+                " this version of jaxinterp records them); rerun with --force into an empty"
+                " folder, or remove them"
             )
-        return None
-    diff = [k for k in mine if identity.get(k) != mine[k]]
-    if diff and has_frames:
-        what = ", ".join(
-            "the frame times" if k == "t" else f"{k} {identity.get(k)!r} -> {mine[k]!r}"
-            for k in diff
-        )
+        return None, {}
+    diff = _run_record.differences(manifest["identity"], mine)
+    if diff and (has_frames or manifest["written"]):
         raise InputError(
-            f"--resume: the frames in {out} come from a different run ({what}); resume with the"
-            " same options, or rerun with --force to recompute them"
+            f"--resume: the frames in {out} come from a different run ({'; '.join(diff)});"
+            " resume with the same inputs and options, or rerun with --force to recompute them"
         )
-    return report if report_identity == mine else None
+    kept = _run_record.recorded_files(out, manifest)
+    report = None
+    if manifest.get("complete") and "report.json" in kept:
+        try:
+            report = json.loads((out / "report.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            report = None
+    return report, kept
 
 
 def _complete_frame(path: pathlib.Path, n_vertices: int, F_file):
@@ -392,18 +382,32 @@ def _complete_frame(path: pathlib.Path, n_vertices: int, F_file):
     return np.ascontiguousarray(V, dtype=np.float64)
 
 
+#: Bytes the command line holds per frame besides the frames themselves: its report row (a
+#: dict, then JSON text), the frame's name and statistics (measured: about 2 kB).
+CLI_FRAME_BYTES = 2500
+
+_CLI_ADVICE = (
+    "compute fewer frames (--frames, or several runs), fewer per call (a smaller --batch), or"
+    " use a coarser mesh"
+)
+
+
 def _check_run_memory(ji, n_vertices: int, n_faces: int, realize: str, T: int, batch: int):
     """Refuses (one line, exit 1) a run whose estimated memory exceeds the available memory:
     all `T` frames, `batch` per call (the host solver's factor cache grows across calls), with
-    the default options of `realize` on this machine. `JAXINTERP_MEMORY_LIMIT` sets the memory
-    taken as available, or turns the check off (`off`)."""
+    the default options of `realize` on this machine, plus what the command line keeps per
+    frame (the frames, their errors, report rows). `JAXINTERP_MEMORY_LIMIT` sets the memory
+    taken as available, or turns the check off (`off`). Called first with the sizes unknown
+    (3 vertices, 1 face: an absurd `--frames` is refused before anything is read)."""
     from ._memory import check_interpolation_memory
     from ._realization import realization
 
+    extra = T * (CLI_FRAME_BYTES + 4 * 16 * n_vertices + 17 * n_faces)
     try:
         check_interpolation_memory(
-            n_vertices, n_faces, realization(realize), T, batch=max(1, min(batch, T))
-        )
+            n_vertices, n_faces, realization(realize), T, batch=max(1, min(batch, T)),
+            extra=extra, advice=_CLI_ADVICE,
+        )  # fmt: skip
     except ValueError as err:
         raise InputError(_one_line(err)) from None
 
@@ -422,6 +426,7 @@ def _interpolate(args: argparse.Namespace) -> int:
             raise InputError(
                 f"--frames must be at least 2 (or use --t for one frame), got {args.frames}"
             )
+        _check_run_memory(None, 3, 1, args.realize, args.frames, args.batch)  # before any list
         ts = np.linspace(0.0, 1.0, args.frames)
     T = len(ts)
     width = max(3, len(str(T - 1)))
@@ -451,35 +456,64 @@ def _interpolate(args: argparse.Namespace) -> int:
 
     V0, V1, F_file, F = _load_pair(source, target)
     _check_run_memory(ji, V0.shape[0], F.shape[0], args.realize, T, args.batch)
-    identity = _run_identity(args, ts, int(V0.shape[0]), int(F.shape[0]))
-    previous = None
+    inputs = [source, target]
+    options = _run_options(args, ts, int(V0.shape[0]), int(F.shape[0]))
+    identity = _run_record.identity(options, {"source": source, "target": target})
+    manifest = _run_record.read_manifest(out) if out.is_dir() else None
+    previous: dict | None = None
+    kept: dict[str, str] = {}
     if args.resume and out.is_dir():
-        previous = _check_resumable(out, identity, frame_names)
+        previous, kept = _check_resumable(out, identity, frame_names, manifest)
     try:
         interp = ji.Interpolator(V0, V1, F, blend=args.blend, realize=args.realize)
     except ValueError as err:
         raise InputError(_one_line(err)) from None
+    try:
+        from ._interpolate import _check_extrapolation
 
-    # The frames already complete (--resume), the temporary files of an interrupted run.
+        _check_extrapolation(interp, ts)  # before anything is written
+    except ValueError as err:
+        raise InputError(_one_line(err)) from None
+
+    # The frames already complete (--resume): recorded in the manifest with their content.
     X = np.zeros((T,) + V0.shape, dtype=np.float64)
     done: list[int] = []
-    if out.is_dir() and (args.resume or args.force):
-        _remove_temp_files(out, names + [MANIFEST])
-    if args.resume and out.is_dir():
+    created = not out.exists()
+    if out.is_dir():
+        _run_record.remove_temp_folders(out, manifest, inputs)
+        if args.force and not args.resume:
+            _run_record.remove_recorded(out, manifest, inputs)
+    if args.resume:
         for i, name in enumerate(frame_names):
-            Vt = _complete_frame(out / name, V0.shape[0], F_file)
+            Vt = _complete_frame(out / name, V0.shape[0], F_file) if name in kept else None
             if Vt is not None:
                 X[i] = Vt
                 done.append(i)
     out.mkdir(parents=True, exist_ok=True)
-    if args.force and not args.resume:  # frames of an earlier run that this one does not rewrite
-        keep = set(frame_names)
-        for p in out.iterdir():
-            if FRAME_RE.match(p.name) and p.name not in keep and p.is_file():
-                _check_outputs([p], [source, target])
-                p.unlink()
-    _atomic_write_text(out / MANIFEST, json.dumps(identity, indent=2) + "\n")
+    record = _run_record.RunRecord(out, identity, previous=manifest, kept=kept)
+    record.start()
+    try:
+        return _interpolate_into(
+            args, record, interp, ts, X, done, V0, V1, F_file, F, frame_names, figures,
+            animation, previous,
+        )  # fmt: skip
+    except BaseException:
+        record.abandon(created)
+        raise
 
+
+def _interpolate_into(
+    args, record, interp, ts, X, done, V0, V1, F_file, F, frame_names, figures, animation, previous
+) -> int:
+    """The frames, figures, animation and report of `_interpolate`, each written complete into
+    the run's temporary folder, recorded, then moved into place (`_run_record.RunRecord`)."""
+    import numpy as np
+
+    import jaxinterp as ji
+
+    source, target = pathlib.Path(args.source), pathlib.Path(args.target)
+    out = record.out
+    T = len(ts)
     kept = set(done)
     todo = [i for i in range(T) if i not in kept]
 
@@ -488,8 +522,9 @@ def _interpolate(args: argparse.Namespace) -> int:
         if bad:
             raise InputError(f"the interpolation produced non-finite vertices in frames {bad[:5]}")
         for i, Vt in zip(indices, frames, strict=True):
-            ji.save_mesh(out / frame_names[i], Vt, F_file)  # atomic: temporary file, rename
+            ji.save_mesh(record.temp_path(frame_names[i]), Vt, F_file)
             X[i] = Vt
+        record.commit([frame_names[i] for i in indices])
 
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     t_start = time.perf_counter()
@@ -502,7 +537,7 @@ def _interpolate(args: argparse.Namespace) -> int:
     stats_rows: list[dict[str, Any] | None] = [None] * T
     for k, i in enumerate(todo):
         stats_rows[i] = {name: _number(v[k]) for name, v in new_stats.items()}
-    if previous is not None and len(previous["frames"]) == T:
+    if previous is not None and len(previous.get("frames", [])) == T:
         for i in done:
             old = previous["frames"][i]
             if old.get("file") == frame_names[i] and isinstance(old.get("stats"), dict):
@@ -517,6 +552,16 @@ def _interpolate(args: argparse.Namespace) -> int:
         row["stats"] = stats_rows[i]
         frames_report.append(row)
     mid = int(np.argmin(np.abs(ts - 0.5)))
+    summary = _nulls(
+        {
+            "max_abs_K_err": float(K.max()),
+            "max_abs_D_err": float(D.max()),
+            "mean_abs_K_err": float(K.mean()),
+            "mean_abs_D_err": float(D.mean()),
+            "max_flipped_faces": int(flip.sum(axis=1).max()),
+            "middle_frame": mid,
+        }
+    )
     report = {
         "source": str(source),
         "target": str(target),
@@ -526,14 +571,7 @@ def _interpolate(args: argparse.Namespace) -> int:
         "n_faces": int(F.shape[0]),
         "n_frames": T,
         "solve_seconds": elapsed,
-        "summary": {
-            "max_abs_K_err": float(K.max()),
-            "max_abs_D_err": float(D.max()),
-            "mean_abs_K_err": float(K.mean()),
-            "mean_abs_D_err": float(D.mean()),
-            "max_flipped_faces": int(flip.sum(axis=1).max()),
-            "middle_frame": mid,
-        },
+        "summary": summary,
         "animation": animation,
         "figures": figures,
         "frames": frames_report,
@@ -542,32 +580,37 @@ def _interpolate(args: argparse.Namespace) -> int:
         report["resumed_frames"] = done  # kept from the interrupted run, not recomputed
 
     if figures:
-        _write_figures(out, V0, V1, F, X, ts, K, D, mid, args)
+        _write_figures(record, V0, V1, F, X, ts, K, D, mid, args)
+        record.commit(figures)
     if animation:
         from . import _plot
 
         titles = [f"t = {t:.3f}" for t in ts]
         values = {"D": D, "K": K}.get(args.color)
         _plot.save_animation(
-            X, F, out / animation, values=values, fps=args.fps, titles=titles,
+            X, F, record.temp_path(animation), values=values, fps=args.fps, titles=titles,
             texture_from=V0 if args.color == "texture" else None,
             label=f"|{args.color}_err|" if values is not None else None,
         )  # fmt: skip
-    _atomic_write_text(out / "report.json", json.dumps(report, indent=2) + "\n")
-    (out / MANIFEST).unlink(missing_ok=True)  # the run is complete: report.json names it now
+        record.commit([animation])
+    _atomic_write_text(record.temp_path("report.json"), _run_record.strict_json(report))
+    record.commit(["report.json"])
+    record.finish()
 
     s = report["summary"]
     resumed = f", {len(done)} kept from the interrupted run" if args.resume else ""
     print(
         f"wrote {T} frame(s) of {F.shape[0]} faces to {out} ({args.blend} blending, {args.realize}"
-        f" realization, {elapsed:.1f} s{resumed}): max |K_err| {s['max_abs_K_err']:.4g}, max"
-        f" |D_err| {s['max_abs_D_err']:.4g}, at most {s['max_flipped_faces']} flipped face(s)"
+        f" realization, {elapsed:.1f} s{resumed}): max |K_err| {_g(s['max_abs_K_err'])}, max"
+        f" |D_err| {_g(s['max_abs_D_err'])}, at most {s['max_flipped_faces']} flipped face(s)"
     )
     return 0
 
 
-def _write_figures(out, V0, V1, F, X, ts, K, D, mid, args) -> None:
+def _write_figures(record, V0, V1, F, X, ts, K, D, mid, args) -> None:
     from . import _plot
+
+    out = record.tmp
 
     t = ts[mid]
     fig = _plot._figure(figsize=(13.0, 4.2), layout="constrained")
@@ -963,6 +1006,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130
+    except OSError as err:  # an unwritable --out or --json: a folder under a file, read-only
+        where = f" {err.filename}" if err.filename else ""
+        print(f"{PROG}: error: cannot use{where}: {err.strerror or err}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -1,11 +1,52 @@
 r"""Conformal and area distortion of a map, and the distortion error of a frame (Sec. 3.3, 4)."""
 
+import equinox as eqx
+import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
 from ._blend import face_jacobians, singular_values
 from ._scale import power_of_two_scale
 from ._soup import triangle_areas
+
+
+def _check_measured(
+    V: Float[ArrayLike, "V 2"], F: Int[ArrayLike, "F 3"], name: str, n_vertices: int | None = None
+) -> tuple[Array, Array]:
+    """`(V, F)` as arrays once checked: `V` `(n, 2)` with `n_vertices` rows (when given), `F`
+    `(m, 3)` integer indices in `[0, n)` and `V` finite. Concrete inputs raise `ValueError`
+    naming the argument, the value and the range; a traced `V` with NaN or Inf raises at run
+    time (`equinox.error_if`). A frame is never scored from garbage: a NaN frame would measure
+    as no error and no flip, an index out of range would be clamped by JAX's gather."""
+    V, F = jnp.asarray(V), jnp.asarray(F)
+    if V.ndim != 2 or V.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (n_vertices, 2), got {V.shape}")
+    if n_vertices is not None and V.shape[0] != n_vertices:
+        raise ValueError(
+            f"{name} has {V.shape[0]} vertices but V0 has {n_vertices}: a frame must have the"
+            " source's vertices, row for row"
+        )
+    if F.ndim != 2 or F.shape[1] != 3 or not jnp.issubdtype(F.dtype, jnp.integer):
+        raise ValueError(f"F must be an (n_faces, 3) integer array, got {F.dtype} {F.shape}")
+    if not isinstance(F, jax.core.Tracer) and F.size:
+        Fn = np.asarray(F)
+        bad = np.flatnonzero(np.any((Fn < 0) | (Fn >= V.shape[0]), axis=1))
+        if bad.size:
+            raise ValueError(
+                f"F: {bad.size} faces have vertex indices out of range [0, {V.shape[0]}):"
+                f" faces {bad[:5].tolist()}"
+            )
+    if isinstance(V, jax.core.Tracer):
+        V = eqx.error_if(V, ~jnp.all(jnp.isfinite(V)), f"{name} has NaN or Inf vertices")
+    else:
+        bad = np.flatnonzero(~np.all(np.isfinite(np.asarray(V)), axis=1))
+        if bad.size:
+            raise ValueError(
+                f"{name}: {bad.size} vertices have NaN or Inf coordinates: vertices"
+                f" {bad[:5].tolist()} (a failed frame cannot be measured)"
+            )
+    return jnp.asarray(V), F
 
 
 def distortion(
@@ -30,7 +71,12 @@ def distortion(
     - `F`: faces, shape `(F, 3)`.
 
     **Returns:** `(K, D)`, each of shape `(F,)`.
+
+    **Raises:** `ValueError` when `Vt` does not have `V0`'s shape, `F` has indices out of range,
+    or (concrete) `V0` or `Vt` has NaN or Inf entries; a traced NaN raises at run time.
     """
+    V0, F = _check_measured(V0, F, "V0")
+    Vt, _ = _check_measured(Vt, F, "Vt", V0.shape[0])
     s1, s2 = singular_values(face_jacobians(V0, Vt, F))
     s2 = jnp.abs(s2)
     return s1 / s2, s1 * s2
@@ -59,7 +105,12 @@ def distortion_error(
     are symmetric under expansion and contraction, being in log scale. Differentiable.
 
     **Returns:** `(K_err, D_err)`, each of shape `(F,)`.
+
+    **Raises:** as `jaxinterp.distortion` (for `V1` and `Vt`).
     """
+    V0, F = _check_measured(V0, F, "V0")
+    V1, _ = _check_measured(V1, F, "V1", V0.shape[0])
+    Vt, _ = _check_measured(Vt, F, "Vt", V0.shape[0])
     K_phi, D_phi = distortion(V0, V1, F)
     K_t, D_t = distortion(V0, Vt, F)
     zero = jnp.zeros_like(K_t)
@@ -73,6 +124,10 @@ def flipped_faces(V: Float[ArrayLike, "V 2"], F: Int[ArrayLike, "F 3"]) -> Array
 
     The sign is taken of each triangle divided by a power of two (`power_of_two_scale`), so that
     the area neither underflows to zero nor overflows for any finite `V`.
+
+    **Raises:** `ValueError` for indices of `F` out of range or (concrete) NaN or Inf in `V`;
+    a traced NaN raises at run time.
     """
-    P = jnp.asarray(V)[jnp.asarray(F)]
+    V, F = _check_measured(V, F, "V")
+    P = V[F]
     return triangle_areas(P / power_of_two_scale(P, axis=(-2, -1))) <= 0

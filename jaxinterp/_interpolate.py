@@ -31,6 +31,7 @@ Two guards surround the computation:
 
 import functools
 import logging
+import warnings
 from collections.abc import Callable
 
 import equinox as eqx
@@ -43,6 +44,7 @@ from . import _memory
 from ._align import AbstractAlignment, Anchors, Centroid
 from ._blend import Blend, blend_jacobians, check_blend, face_jacobians, singular_values
 from ._connectivity import Connectivity, connectivity
+from ._extrapolation import LOG_EDGE_QUANTITY, LOG_QUANTITY, log_face_bounds
 from ._face_errors import error_if_faces
 from ._host_solve import host_threads, thread_pool
 from ._intrinsic import edge_lengths
@@ -64,6 +66,33 @@ class Frame(eqx.Module):
     stats: dict[str, Array]
 
 
+_X64_HINT = (
+    "enable float64 with jax.config.update('jax_enable_x64', True) at the start of the program,"
+    " before any array is created"
+)
+
+
+def _check_precision(realize: AbstractRealization) -> None:
+    """Refuses, or warns about, float32 (JAX without `jax_enable_x64`), which the realizations
+    do not support yet: the host solver's factorization cannot reach its residual check
+    (`ValueError` naming it), and every other solve loses digits silently (`UserWarning`)."""
+    if jax.config.read("jax_enable_x64"):
+        return
+    solvers = [getattr(realize, k, None) for k in ("solver", "newton_solver")]
+    name = type(realize).__name__
+    if any(isinstance(s, Cholesky) for s in solvers):
+        raise ValueError(
+            f"float32 is not supported by realize={name} with the host solver"
+            " (jaxinterp.Cholesky, the CPU default; its solves fail in float32): " + _X64_HINT
+        )
+    warnings.warn(
+        f"float32: realize={name} runs in float32, which jaxinterp does not support yet (frames"
+        " lose digits: BFF's frame at t = 0 is about 1e-3 off the source); " + _X64_HINT,
+        UserWarning,
+        stacklevel=3,
+    )
+
+
 def _is_traced(*xs) -> bool:
     return any(isinstance(x, jax.core.Tracer) for x in xs)
 
@@ -78,7 +107,10 @@ def _check_time(t: ArrayLike) -> Array | np.ndarray:
             t = t.astype(float)
         return eqx.error_if(t, ~jnp.all(jnp.isfinite(t)), "t must be finite (got NaN or Inf)")
     try:
-        arr = np.asarray(t, dtype=float)
+        raw = np.asarray(t)
+        if raw.dtype.kind not in "biuf":  # strings ("0.5"), objects, complex numbers, None
+            raise TypeError(f"t of dtype {raw.dtype}")
+        arr = raw.astype(float)
     except (TypeError, ValueError) as err:
         raise ValueError(f"t must be a real number or a 1-D array of them, got {t!r}") from err
     if arr.ndim > 1:
@@ -149,6 +181,7 @@ class Interpolator(eqx.Module):
     ):
         self.blend = check_blend(blend)
         self.realization = realization(realize)
+        _check_precision(self.realization)
         self.check_memory = bool(check_memory)
         if _is_traced(F):
             raise ValueError("F must be a concrete integer array (connectivity is static)")
@@ -209,11 +242,16 @@ class Interpolator(eqx.Module):
             t_max = 1 / (1 - min x)  if min x < 1, else inf;
             t_min = 1 / (1 - max x)  if max x > 1, else -inf.
 
+        For log blending, valid for every `t` in exact arithmetic, the range is where float64
+        still represents the soup: `(-b, b)` with `b` the smallest over the faces of
+        `ln(q_f / 1e-12) / ln K_f` (a soup triangle of anisotropy `K_f^|t|` stays non-degenerate,
+        `q_f` the source's `|area| / longest edge^2`) and `64 ln 2 / |ln s|` (every blended
+        singular value `s^t`, or edge-length ratio `(l1/l0)^t` for `bff` and `cetm`, within
+        `2^+-64`); see `jaxinterp._extrapolation`.
+
         The interval contains [0, 1]. (For `bff` and `cetm` a frame inside it may still fail the
         triangle inequality.) Python floats for a concrete interpolator, arrays under a trace.
         """
-        if self.blend == "log":
-            return -np.inf, np.inf
         lo, hi = _t_range(self)
         if _is_traced(lo, hi):
             return lo, hi
@@ -262,12 +300,31 @@ _QUANTITIES = {
 
 _EXTRAPOLATION_HINT = (
     " Linear and sqrt blending extrapolate only while it stays positive"
-    " (Interpolator.t_range() gives the range); blend='log' is valid for every t"
+    " (Interpolator.t_range() gives the range); blend='log' extrapolates further"
 )
+_LOG_HINT = " Interpolator.t_range() gives the range; t in [0, 1] is always inside it"
 
 
 def _quantity(interp: Interpolator) -> str:
+    if interp.blend == "log":
+        return LOG_EDGE_QUANTITY if interp.realization.blends_edge_lengths else LOG_QUANTITY
     return _QUANTITIES[interp.blend, interp.realization.blends_edge_lengths]
+
+
+def _hint(interp: Interpolator) -> str:
+    return _LOG_HINT if interp.blend == "log" else _EXTRAPOLATION_HINT
+
+
+def _validity(interp: Interpolator) -> str:
+    return "representable" if interp.blend == "log" else "valid"
+
+
+def _bounds(interp: Interpolator) -> tuple[Float[Array, " F"], Float[Array, " F"]]:
+    """Per face `(lo, hi)`: the frame's blend is valid (log: representable) for `lo < t < hi`;
+    `interp` in working units."""
+    if interp.blend == "log":
+        return log_face_bounds(interp)
+    return _face_bounds(_ratios(interp))
 
 
 def _ratios(interp: Interpolator) -> Float[Array, "F k"]:
@@ -299,23 +356,29 @@ def _face_bounds(x: Float[Array, "F k"]) -> tuple[Float[Array, " F"], Float[Arra
 
 @eqx.filter_jit
 def _t_range(interp: Interpolator) -> tuple[Array, Array]:
-    lo, hi = _face_bounds(_ratios(_working(interp)[0]))
+    lo, hi = _bounds(_working(interp)[0])
     return jnp.max(lo), jnp.min(hi)
 
 
 def _check_extrapolation(interp: Interpolator, t: np.ndarray) -> None:
     """`ValueError` naming `t`, the blend and the first failing face, for a concrete `t` outside
     `interp.t_range()` (the interpolator concrete too; else the run-time check does it)."""
-    if interp.blend == "log" or _is_traced(interp.J, interp.V0, interp.V1):
+    if _is_traced(interp.J, interp.V0, interp.V1):
         return
     ts = t.reshape(-1)
     lo, hi = interp.t_range()
     outside = np.flatnonzero((ts <= lo) | (ts >= hi))
     if not outside.size:
         return
-    x = np.asarray(_ratios(_working(interp)[0]))
+    work = _working(interp)[0]
+    if interp.blend == "log":
+        face_lo, face_hi = (np.asarray(b) for b in log_face_bounds(work))
+        failing = lambda tk: (tk <= face_lo) | (tk >= face_hi)
+    else:
+        x = np.asarray(_ratios(work))
+        failing = lambda tk: np.any((1 - tk) + tk * x <= 0, axis=-1)
     for k in outside:
-        bad = np.flatnonzero(np.any((1 - ts[k]) + ts[k] * x <= 0, axis=-1))
+        bad = np.flatnonzero(failing(ts[k]))
         if not bad.size:  # at the end of the interval, positive after all (rounding)
             continue
         name = "t" if t.ndim == 0 else f"t[{k}]"
@@ -324,45 +387,97 @@ def _check_extrapolation(interp: Interpolator, t: np.ndarray) -> None:
         n_faces = interp.conn.n_faces
         raise ValueError(
             f"{name} = {ts[k]:.6g}{others} is outside ({lo:.6g}, {hi:.6g}), the range of t where"
-            f" {interp.blend} blending is valid for this mesh: at this t {_quantity(interp)} is"
-            f" <= 0 on {bad.size} of its {n_faces} faces, the first being face {int(bad[0])}."
-            + _EXTRAPOLATION_HINT
+            f" {interp.blend} blending is {_validity(interp)} for this mesh: at this t"
+            f" {_failure(interp)} on {bad.size} of its {n_faces} faces, the first being face"
+            f" {int(bad[0])}." + _hint(interp)
         )
 
 
 def _check_time_traced(interp: Interpolator, t: Array) -> Array:
-    """`t` with a run-time error attached when linear or sqrt blending is invalid at `t`."""
+    """`t` with a run-time error attached when the blend is invalid (linear, sqrt) or not
+    representable (log) at `t`."""
     if interp.blend == "log":
-        return t
-    x = _ratios(interp)
-    bad = jnp.any((1 - t) + t * x <= 0, axis=-1)
+        lo, hi = log_face_bounds(interp)
+        bad = (t <= lo) | (t >= hi)
+    else:
+        bad = jnp.any((1 - t) + t * _ratios(interp) <= 0, axis=-1)
     return error_if_faces(
         t,
         bad,
-        f"t is outside the range of t where {interp.blend} blending is valid for this mesh: at"
-        f" this t {_quantity(interp)} is <= 0 on {{many}} of its {{n_faces}} faces, the first"
-        " being face {first}." + _EXTRAPOLATION_HINT,
+        f"t is outside the range of t where {interp.blend} blending is {_validity(interp)} for"
+        f" this mesh: at this t {_failure(interp)} on {{many}} of its {{n_faces}} faces, the"
+        " first being face {first}." + _hint(interp),
     )
+
+
+def _failure(interp: Interpolator) -> str:
+    return _quantity(interp) + ("" if interp.blend == "log" else " is <= 0")
 
 
 # ------------------------------------------------------------------------------------------------
 # Frames
 
 
-def _working(interp: Interpolator) -> tuple[Interpolator, Array]:
-    """`interp` with `V0 / s` and `V1 / s` (working units, `s = working_scale(V0, V1)`), and `s`."""
-    s = working_scale(interp.V0, interp.V1)
-    work = eqx.tree_at(lambda i: (i.V0, i.V1), interp, (interp.V0 / s, interp.V1 / s))
-    return work, s
+def _centre(V: Float[Array, "V 2"]) -> Float[Array, " 2"]:
+    """The midpoint of `V`'s bounding box (a constant for `jax.grad`, see `_working`)."""
+    V = jax.lax.stop_gradient(V)
+    return (jnp.min(V, axis=0) + jnp.max(V, axis=0)) / 2
+
+
+def _working(interp: Interpolator) -> tuple[Interpolator, Array, Array, Array]:
+    """`interp` in working units, `(V0 - c0) / s` and `(V1 - c1) / s`, and `(s, c0, c1)`.
+
+    `c0`, `c1` are the centres of the two poses' bounding boxes and `s` the power of two
+    `working_scale` of the centred poses. Every realization and alignment rule is equivariant
+    under translations of the two poses (the frame of `(V0 + a, V1 + b)` is that of `(V0, V1)`
+    moved by `(1 - t) a + t b`) and under a common scale, so the frame is `s X + (1 - t) c0 +
+    t c1`, `X` the working frame; but solved far from the origin (a mesh of size 20 at 1e10)
+    the solves and sums would cancel away most digits of the shape. The subtraction is exact
+    for poses far from the origin (Sterbenz), and the constants have zero derivative by the
+    equivariance (as in `jaxinterp._scale`).
+    """
+    c0, c1 = _centre(interp.V0), _centre(interp.V1)
+    U0, U1 = interp.V0 - c0, interp.V1 - c1
+    s = working_scale(U0, U1)
+    work = eqx.tree_at(lambda i: (i.V0, i.V1), interp, (U0 / s, U1 / s))
+    return work, s, c0, c1
 
 
 def _frame(interp: Interpolator, t: Array) -> Frame:
-    """One frame: solved in working units (see the module docstring), scaled back by `s`."""
-    work, s = _working(interp)
+    """One frame: solved centred and in working units (`_working`), moved and scaled back."""
+    work, s, c0, c1 = _working(interp)
     t = _check_time_traced(work, t)
     X, stats = work.realization(work, t)
     X = work.align(X, work.V0, work.V1, work.conn.F, t)
-    return Frame(vertices=X * s, stats=stats)
+    X, stats = _check_finite(work.realization, X, stats)
+    return Frame(vertices=X * s + ((1 - t) * c0 + t * c1), stats=stats)
+
+
+def _throws(realization: AbstractRealization) -> bool:
+    """Whether the realization raises on failure: its own `throw`, else its solver's."""
+    for owner in (realization, getattr(realization, "solver", None)):
+        throw = getattr(owner, "throw", None)
+        if isinstance(throw, bool):
+            return throw
+    return True
+
+
+def _check_finite(realization: AbstractRealization, X: Array, stats: dict) -> tuple[Array, dict]:
+    """A frame with NaN or Inf vertices never counts as converged: `stats["converged"]` is
+    and-ed with its finiteness, and a realization that throws raises at run time."""
+    finite = jnp.all(jnp.isfinite(X))
+    converged = stats.get("converged", jnp.asarray(True))
+    stats = dict(stats, converged=converged & finite)
+    if _throws(realization):
+        X = eqx.error_if(
+            X,
+            ~finite,
+            "the frame has NaN or Inf vertices although its solver finished: the problem at this"
+            " t is beyond what float64 resolves (check t against Interpolator.t_range(), or"
+            " use a smaller |t|); pass throw=False to the realization to read"
+            " stats['converged'] instead",
+        )
+    return X, stats
 
 
 def _frames(interp: Interpolator, t: Array | np.ndarray) -> Frame:
@@ -419,11 +534,29 @@ def _dispatch(interp: Interpolator, t: Array | np.ndarray) -> Frame:
         if np.ndim(t) == 1 and len(t) > 1 and jax.default_backend() == "cpu":
             return _in_chunks(run, arrays, np.asarray(t), interp.conn.n_faces)
         return jax.block_until_ready(run(arrays, t))
-    except Exception:  # noqa: BLE001 -- re-raised, readably, by the same call under filter_jit
-        pass
+    except RUNTIME_ERRORS as err:  # re-raised, readably, by the same call under filter_jit
+        raise_if_interrupted(err)
     finally:
         _CALLBACK_LOG.removeFilter(quiet)
-    return _solve(interp, t)
+    try:
+        return _solve(interp, t)
+    except RUNTIME_ERRORS as err:
+        raise_if_interrupted(err)
+        raise
+
+
+#: What a failed run-time check (`equinox.error_if`, a host callback) raises out of a compiled
+#: call: `jax.errors.JaxRuntimeError` and `equinox.EquinoxRuntimeError` are `RuntimeError`s; a
+#: host solver's own `ValueError` may come through as it is. Nothing else is caught (never
+#: `KeyboardInterrupt`, a `BaseException`).
+RUNTIME_ERRORS = (RuntimeError, ValueError)
+
+
+def raise_if_interrupted(err: BaseException) -> None:
+    """Raises `KeyboardInterrupt` when `err` wraps one (a Ctrl-C that landed in a host callback
+    arrives as a `JaxRuntimeError` whose message names it)."""
+    if "KeyboardInterrupt" in str(err):
+        raise KeyboardInterrupt from err
 
 
 #: Faces in the frames of one chunk of an eager batch on the CPU (see `_in_chunks`).

@@ -1,5 +1,6 @@
 """Reading and writing triangle meshes as OBJ and OFF files."""
 
+import codecs
 import os
 import pathlib
 import secrets
@@ -48,9 +49,34 @@ def _suffix(path: pathlib.Path) -> str:
     return suffix
 
 
+_WIDE_BOMS = {
+    codecs.BOM_UTF32_LE: "UTF-32",
+    codecs.BOM_UTF32_BE: "UTF-32",
+    codecs.BOM_UTF16_LE: "UTF-16",
+    codecs.BOM_UTF16_BE: "UTF-16",
+}
+
+
 def _read_lines(path: pathlib.Path) -> list[str]:
-    with open(path, encoding="utf-8", errors="replace") as f:
-        return f.read().splitlines()
+    """The file's lines, as UTF-8 text (a UTF-8 byte-order mark is skipped; bytes that are not
+    UTF-8 become U+FFFD). A UTF-16 or UTF-32 file, or one holding NUL bytes (binary data), is
+    refused as not a mesh file of its suffix."""
+    data = path.read_bytes()
+    kind = path.suffix.lower()[1:].upper()
+    for bom, name in _WIDE_BOMS.items():  # UTF-32-LE's mark starts with UTF-16-LE's: 32 first
+        if data.startswith(bom):
+            raise _error(
+                path, None, f"not an {kind} file: it is {name} text (save it as UTF-8 or ASCII)"
+            )
+    nul = data.find(b"\0")
+    if nul >= 0:
+        raise _error(
+            path,
+            data.count(b"\n", 0, nul) + 1,
+            f"not an {kind} file: it holds a NUL byte (at byte {nul}): binary data, or UTF-16"
+            " text without a byte-order mark",
+        )
+    return data.decode("utf-8-sig", errors="replace").splitlines()
 
 
 def _floats(tokens: list[str], path, line: int, what: str) -> list[float]:
@@ -136,6 +162,9 @@ def _read_obj(path: pathlib.Path) -> tuple[np.ndarray, np.ndarray]:
             faces.append(face)
             face_lines.append(lineno)
         # vt, vn, vp, o, g, s, usemtl, mtllib, l, p, ...: ignored
+    if not faces:
+        what = "" if vertices else "; not an OBJ file: it has no vertex ('v') lines either"
+        raise _error(path, None, f"the mesh has no faces (no 'f' lines){what}")
     V = _stack_vertices(vertices, width)
     F = np.array(faces, dtype=np.int64).reshape(-1, 3)
     bad = np.flatnonzero(np.any(F >= V.shape[0], axis=1))

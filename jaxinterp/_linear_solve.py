@@ -14,6 +14,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
+from ._options import check_integer, check_tolerance
+
 
 class CG(eqx.Module):
     """Options of the conjugate-gradient solver.
@@ -34,10 +36,10 @@ class CG(eqx.Module):
     throw: bool = eqx.field(static=True, default=True)
 
     def __check_init__(self):
-        if not (self.rtol >= 0 and self.atol >= 0):
-            raise ValueError("CG tolerances must be non-negative")
-        if self.max_steps is not None and self.max_steps < 1:
-            raise ValueError(f"CG max_steps must be at least 1, got {self.max_steps}")
+        check_tolerance("CG", "rtol", self.rtol)
+        check_tolerance("CG", "atol", self.atol)
+        if self.max_steps is not None:
+            check_integer("CG", "max_steps", self.max_steps, 1)
 
 
 class SolveStats(eqx.Module):
@@ -175,6 +177,8 @@ class Cholesky(eqx.Module):
     cache_bytes: float = eqx.field(static=True, default=2e9)
 
     def __check_init__(self):
+        check_integer("Cholesky", "cache_size", self.cache_size, 1)
+        check_tolerance("Cholesky", "cache_bytes", self.cache_bytes)
         if self.backend not in BACKENDS:
             names = ", ".join(repr(b) for b in BACKENDS[:-1])
             raise ValueError(f"backend must be {names} or {BACKENDS[-1]!r}, got {self.backend!r}")

@@ -43,6 +43,7 @@ from ._implicit import StationaryProblem, stationary_point
 from ._laplacian import EdgeLaplacian, cotangents, edge_laplacian, solve_pinned
 from ._linear_solve import LinearSolver, SolveStats, tight_solver
 from ._lscm import lscm
+from ._options import check_integer, check_tolerance
 from ._realization import AbstractRealization
 from ._soup import triangle_areas
 
@@ -167,6 +168,11 @@ class LocalGlobal(AbstractRealization):
     def __check_init__(self):
         if self.mode not in ("arap", "aeap"):
             raise ValueError(f"mode must be 'arap' or 'aeap', got {self.mode!r}")
+        check_tolerance("LocalGlobal", "rtol", self.rtol)
+        check_tolerance("LocalGlobal", "adjoint_rtol", self.adjoint_rtol)
+        check_integer("LocalGlobal", "max_steps", self.max_steps, 1)
+        check_integer("LocalGlobal", "adjoint_max_steps", self.adjoint_max_steps, 1)
+        check_integer("LocalGlobal", "memory", self.memory, 1)
 
     def fixed_point_solver(self) -> optx.AbstractFixedPointSolver:
         """The outer iteration: `Anderson` (accelerated) or plain `FixedPointIteration`."""

@@ -247,8 +247,20 @@ def _gb(x: float) -> str:
     return f"{x / 1e9:.3g} GB"
 
 
+_ADVICE = (
+    "solve fewer frames per call (a smaller batch), cache fewer factorizations"
+    " (solver=jaxinterp.Cholesky(cache_size=1)), or use a coarser mesh"
+)
+_SKIP = f"pass check_memory=False to jaxinterp.Interpolator or set {ENV_LIMIT}=off"
+
+
 def check_memory(
-    estimate: int, available: int | None = None, *, what: str = "", source: str = ""
+    estimate: int,
+    available: int | None = None,
+    *,
+    what: str = "",
+    source: str = "",
+    advice: str | None = None,
 ) -> None:
     """Raise `InsufficientMemoryError` (a `ValueError` and a `MemoryError`) when `estimate`
     bytes (from `estimate_memory`) exceed the `available` memory (default `available_memory()`).
@@ -259,6 +271,8 @@ def check_memory(
     - `available`: the bytes available; `None` asks the operating system.
     - `what`: how the message names the job, e.g. `"LSCM of 100000 faces, 16 frames"`.
     - `source`: where `available` comes from, for the message (e.g. `"JAXINTERP_MEMORY_LIMIT=1G"`).
+    - `advice`: what the message suggests, and how to skip the check, in terms the caller can
+      act on (the command line has no `Cholesky` options); default: the library's options.
     """
     estimate = int(estimate)
     available = available_memory() if available is None else int(available)
@@ -267,10 +281,9 @@ def check_memory(
         where = f" ({source})" if source else ""
         raise InsufficientMemoryError(
             f"{job} needs about {_gb(estimate)} of memory, more than the {_gb(available)}"
-            f" available{where}: solve fewer frames per call (a smaller batch), cache fewer"
-            " factorizations (solver=jaxinterp.Cholesky(cache_size=1)), or use a coarser mesh"
-            " (estimate from jaxinterp._memory.estimate_memory, a rough model; to skip the"
-            f" check, pass check_memory=False to jaxinterp.Interpolator or set {ENV_LIMIT}=off)",
+            f" available{where}: {advice or _ADVICE} (estimate from"
+            " jaxinterp._memory.estimate_memory, a rough model; to skip the check,"
+            f" {_SKIP if advice is None else f'set {ENV_LIMIT}=off'})",
             needed=estimate,
             available=available,
         )
@@ -284,6 +297,8 @@ def check_interpolation_memory(
     *,
     batch: int | None = None,
     available: int | None = None,
+    extra: int = 0,
+    advice: str | None = None,
 ) -> int | None:
     """`check_memory(estimate_memory(...))` with the limit of `JAXINTERP_MEMORY_LIMIT`.
 
@@ -291,6 +306,9 @@ def check_interpolation_memory(
     `JAXINTERP_MEMORY_LIMIT`, else `available_memory()`. Nothing is checked when the variable is
     `"off"` or when `realize` has no memory model (a realization defined outside jaxinterp);
     sizes `estimate_memory` refuses (fewer than 3 vertices, no face) are left to the mesh checks.
+
+    `extra`: bytes the caller holds besides (e.g. the command line's per-frame records), added to
+    the estimate; `advice`: as in `check_memory`.
 
     **Returns:** the estimate in bytes, or `None` when nothing was checked.
 
@@ -309,9 +327,10 @@ def check_interpolation_memory(
         estimate = estimate_memory(n_vertices, n_faces, realize, n_frames, batch=batch)
     except ValueError:
         return None
+    estimate += int(extra)
     frames = f"{n_frames} frame{'s' if n_frames != 1 else ''}"
     if batch is not None and batch < n_frames:
         frames += f", {batch} per call"
     what = f"{name} of {n_faces} faces and {n_vertices} vertices, {frames}"
-    check_memory(estimate, available, what=what, source=source)
+    check_memory(estimate, available, what=what, source=source, advice=advice)
     return estimate

@@ -1,6 +1,7 @@
 """Tests of the `jaxinterp` command line, run as a subprocess (`python -m jaxinterp._cli`) on a
 small generated pair (~100 faces, 3 frames, LSCM: each run pays the JAX start-up and compile)."""
 
+import hashlib
 import json
 import pathlib
 import shutil
@@ -68,10 +69,17 @@ def interpolated(work):
 def test_interpolate_writes_frames_animation_figures(interpolated, work):
     proc, out = interpolated
     names = sorted(p.name for p in out.iterdir())
-    assert names == sorted(
-        ["frame_000.obj", "frame_001.obj", "frame_002.obj", "animation.gif", "errors.png"]
-        + ["histograms.png", "curves.png", "report.json"]
-    )
+    written = ["frame_000.obj", "frame_001.obj", "frame_002.obj", "animation.gif", "errors.png"]
+    written += ["histograms.png", "curves.png", "report.json"]
+    assert names == sorted(written + [".jaxinterp-run.json"])
+    # The run's manifest records every file it wrote, with its content hash, and its inputs.
+    manifest = json.loads((out / ".jaxinterp-run.json").read_text())
+    assert sorted(manifest["written"]) == sorted(written) and manifest["complete"]
+    for name, sha in manifest["written"].items():
+        assert hashlib.sha256((out / name).read_bytes()).hexdigest() == sha
+    assert manifest["identity"]["source"]["sha256"] == hashlib.sha256(
+        (work / "src.obj").read_bytes()
+    ).hexdigest()
     assert "wrote 3 frame(s)" in proc.stdout
     assert "3/3 frames" in proc.stderr  # the progress bar
     from PIL import Image
@@ -143,7 +151,9 @@ def test_single_frame(work):
         "--out", "single", "--no-figures", cwd=work,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
-    assert sorted(p.name for p in (work / "single").iterdir()) == ["frame_000.obj", "report.json"]
+    assert sorted(p.name for p in (work / "single").iterdir()) == [
+        ".jaxinterp-run.json", "frame_000.obj", "report.json"
+    ]
     report = json.loads((work / "single" / "report.json").read_text())
     assert [r["t"] for r in report["frames"]] == [0.25]
 

@@ -1,0 +1,79 @@
+r"""How far logarithmic blending can extrapolate before its soup stops being representable.
+
+Log blending is defined for every `t` in exact arithmetic: the blended Jacobian of a face is
+`J_f(t) = U Sigma^t V^T` (Eq. 12), its singular values `s1^t, s2^t`, its anisotropy
+`K_f(t) = K_f^|t|` with `K_f = s1 / s2`. In float64 the soup triangles `J_f(t) (p_c - p_0)`
+(Alg. 4) stop being usable long before `t` gets large, for two reasons:
+
+- *Degeneracy.* A soup triangle's area is `det J_f(t) = (s1 s2)^t` times the source's, its longest
+  edge at most `max(s1^t, s2^t)` times the source's longest edge `l_f`, so its shape ratio
+  `|area| / longest edge^2` is at least `q_f / K_f^|t|`, `q_f = |A_f| / l_f^2` the source's.
+  Below `DEGENERATE_RTOL = 1e-12` (the same threshold at which `validate_mesh` calls a face
+  degenerate) its cotangent weights lose their precision and the corner Laplacian becomes
+  numerically singular. This stays above the threshold while
+
+      |t| < ln(q_f / DEGENERATE_RTOL) / ln K_f.
+
+- *Representability.* The soup's coordinates are those of the source scaled by up to
+  `s_i^t`; while every `s_i^t` (and every blended edge-length ratio `(l1/l0)^t` of the
+  edge-length realizations `bff`, `cetm`) lies in `[2^-E, 2^E]`, `E = WORKING_EXPONENT`, they
+  stay in the working range of `jaxinterp._scale` (products of up to six coordinates within
+  about `1e+-231`): `|t| < E ln 2 / |ln s_i|`.
+
+The smaller bound over the faces gives the symmetric range `(-b, b)` of `Interpolator.t_range()`
+for log blending. It is a sufficient condition, stated so that a concrete `t` can be checked
+before anything is solved; the frame's own finiteness is checked after the solve as well.
+(For `bff`/`cetm` only the second bound applies: their degeneracy is the triangle inequality of
+the blended lengths, checked at run time.)
+"""
+
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from ._blend import singular_values
+from ._intrinsic import edge_lengths
+from ._mesh import DEGENERATE_RTOL
+from ._scale import WORKING_EXPONENT
+
+#: `E ln 2`: the largest `|ln|` of a blended singular value (or edge-length ratio) allowed.
+LOG_RANGE = WORKING_EXPONENT * float(np.log(2.0))
+
+LOG_QUANTITY = (
+    "the soup triangles are degenerate or not representable in float64 (a face's anisotropy"
+    f" K^|t|, K = s1/s2 of its Jacobian, brings |area| / longest edge**2 below"
+    f" {DEGENERATE_RTOL:g}, or a blended singular value s^t leaves"
+    f" [2^-{WORKING_EXPONENT}, 2^{WORKING_EXPONENT}])"
+)
+LOG_EDGE_QUANTITY = (
+    "the blended edge lengths are not representable in float64 (an edge-length ratio"
+    f" (l1/l0)^t leaves [2^-{WORKING_EXPONENT}, 2^{WORKING_EXPONENT}])"
+)
+
+
+def _bound(numerator: float | Array, log_x: Array) -> Array:
+    """`numerator / |log_x|`, `inf` where `log_x` is 0."""
+    a = jnp.abs(log_x)
+    return jnp.where(a > 0, numerator / jnp.where(a > 0, a, 1.0), jnp.inf)
+
+
+def log_face_bounds(interp) -> tuple[Float[Array, " F"], Float[Array, " F"]]:
+    """Per face, `(-b_f, b_f)`: log blending's soup is usable at `t` when `-b_f < t < b_f`.
+
+    See the module docstring. `interp` is an `Interpolator` in working units.
+    """
+    conn = interp.conn
+    if interp.realization.blends_edge_lengths:
+        ratio = edge_lengths(interp.V1, conn.edges) / edge_lengths(interp.V0, conn.edges)
+        b = jnp.min(_bound(LOG_RANGE, jnp.log(ratio))[conn.face_edges], axis=-1)
+        return -b, b
+    s1, s2 = singular_values(interp.J)
+    P = interp.V0[conn.F]
+    e = P[:, [1, 2, 0]] - P
+    longest = jnp.max(jnp.sum(e * e, axis=-1), axis=-1)
+    area = 0.5 * jnp.abs(e[:, 0, 0] * e[:, 1, 1] - e[:, 0, 1] * e[:, 1, 0])
+    q = area / longest
+    degenerate = _bound(jnp.log(q / DEGENERATE_RTOL), jnp.log(s1) - jnp.log(s2))
+    representable = jnp.minimum(_bound(LOG_RANGE, jnp.log(s1)), _bound(LOG_RANGE, jnp.log(s2)))
+    b = jnp.minimum(degenerate, representable)
+    return -b, b
