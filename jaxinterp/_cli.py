@@ -471,7 +471,7 @@ def _interpolate(args: argparse.Namespace) -> int:
     try:
         from ._interpolate import _check_extrapolation
 
-        _check_extrapolation(interp, ts)  # before anything is written
+        _check_extrapolation(interp, ts.reshape(()) if args.t is not None else ts)  # before writing
     except ValueError as err:
         raise InputError(_one_line(err)) from None
 

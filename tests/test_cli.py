@@ -77,9 +77,10 @@ def test_interpolate_writes_frames_animation_figures(interpolated, work):
     assert sorted(manifest["written"]) == sorted(written) and manifest["complete"]
     for name, sha in manifest["written"].items():
         assert hashlib.sha256((out / name).read_bytes()).hexdigest() == sha
-    assert manifest["identity"]["source"]["sha256"] == hashlib.sha256(
-        (work / "src.obj").read_bytes()
-    ).hexdigest()
+    assert (
+        manifest["identity"]["source"]["sha256"]
+        == hashlib.sha256((work / "src.obj").read_bytes()).hexdigest()
+    )
     assert "wrote 3 frame(s)" in proc.stdout
     assert "3/3 frames" in proc.stderr  # the progress bar
     from PIL import Image
@@ -152,7 +153,9 @@ def test_single_frame(work):
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     assert sorted(p.name for p in (work / "single").iterdir()) == [
-        ".jaxinterp-run.json", "frame_000.obj", "report.json"
+        ".jaxinterp-run.json",
+        "frame_000.obj",
+        "report.json",
     ]
     report = json.loads((work / "single" / "report.json").read_text())
     assert [r["t"] for r in report["frames"]] == [0.25]

@@ -99,7 +99,11 @@ def test_killed_run_resumes_to_the_uninterrupted_frames(work, reference):
     kept = {p.name: p.stat().st_mtime_ns for p in written}
 
     # What a crash inside a writer, or a writer that is not atomic, would leave: a temporary file
-    # and a truncated frame. The first is removed, the second recomputed.
+    # in the run's own temporary folder, and a truncated frame. The first is removed with the
+    # folder (the manifest records it), the second recomputed (its content is not the recorded
+    # one). A look-alike temporary file that the tool did not write is left alone.
+    (tmp_dir,) = [p for p in out.iterdir() if p.name.startswith(".jaxinterp-tmp-")]
+    (tmp_dir / ".frame_011.obj.0123456789ab.tmp").write_text("v 0 0 0\n")
     (out / ".frame_011.obj.0123456789ab.tmp").write_text("v 0 0 0\n")
     last = f"frame_{N_FRAMES - 1:03d}.obj"
     ji.save_mesh(out / last, reference["frames"][-1], reference["F_file"])
@@ -112,7 +116,9 @@ def test_killed_run_resumes_to_the_uninterrupted_frames(work, reference):
     proc = run("interpolate", "src.obj", "tgt.obj", *ARGS, "--out", "killed", "--resume", cwd=work)
     assert proc.returncode == 0, proc.stderr
     assert f"{len(kept)} kept from the interrupted run" in proc.stdout
-    assert temp_files(out) == []  # no temporary file, no manifest
+    # no temporary folder; the manifest (complete now) and the look-alike stay
+    assert temp_files(out) == [".frame_011.obj.0123456789ab.tmp", MANIFEST]
+    assert json.loads((out / MANIFEST).read_text())["complete"]
     for name, mtime in kept.items():
         assert (out / name).stat().st_mtime_ns == mtime, f"{name} was recomputed"
 

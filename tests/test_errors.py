@@ -136,8 +136,8 @@ def test_missing_file_is_an_os_error(tmp_path):
 @pytest.mark.parametrize(
     "make, match",
     [
-        (lambda: ji.CG(rtol=-1.0), "CG tolerances must be non-negative"),
-        (lambda: ji.CG(max_steps=0), "CG max_steps must be at least 1, got 0"),
+        (lambda: ji.CG(rtol=-1.0), "CG rtol must be a finite number >= 0, got -1.0"),
+        (lambda: ji.CG(max_steps=0), "CG max_steps must be an integer >= 1, got 0"),
         (
             lambda: ji.Cholesky(backend="lapack"),
             "backend must be 'auto', 'qdldl', 'cholespy', 'scipy' or 'cholmod', got 'lapack'",
