@@ -261,3 +261,77 @@ def test_anchors_of_a_batch_are_still_accepted(grid_pair):
 
 
 _ = jax
+
+
+# ------------------------------------------------------------------------------------------------
+# Properties (hypothesis; few examples: every one reuses the compiled frames)
+
+from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402
+
+FEW = settings(max_examples=5, deadline=None, suppress_health_check=list(HealthCheck))
+
+
+@pytest.fixture(scope="module")
+def lscm_interp(grid_pair):
+    V0, V1, F = grid_pair
+    return ji.Interpolator(V0, V1, F, realize="lscm")
+
+
+@FEW
+@given(u=st.floats(-3.0, 3.0))
+def test_property_log_t_is_refused_or_gives_a_finite_converged_frame(lscm_interp, u):
+    _, hi = lscm_interp.t_range()
+    t = u * hi  # up to three times past the range, either side
+    if abs(t) >= hi:
+        with pytest.raises(ValueError, match="is outside"):
+            lscm_interp.solve(t)
+        return
+    frame = lscm_interp.solve(t)
+    assert np.all(np.isfinite(np.asarray(frame.vertices))) and bool(frame.stats["converged"])
+
+
+@FEW
+@given(
+    shift=st.tuples(st.floats(-1e10, 1e10), st.floats(-1e10, 1e10)),
+    k=st.integers(-90, 90),
+)
+def test_property_frames_follow_translations_and_scales(grid_pair, lscm_interp, shift, k):
+    V0, V1, F = grid_pair
+    a = np.asarray(shift)
+    W0, W1 = (V0 + a) * 2.0**k, (V1 + a) * 2.0**k
+    U0, U1 = W0 - a * 2.0**k, W1 - a * 2.0**k  # the shapes as represented, at the origin
+    t = 0.7
+    X = np.asarray(ji.Interpolator(W0, W1, F, realize="lscm")(t))
+    ref = np.asarray(ji.Interpolator(U0, U1, F, realize="lscm")(t))
+    size = np.ptp(U0, axis=0).max()
+    tol = 1e-10 * size + 4 * np.finfo(float).eps * np.abs(a * 2.0**k).max()
+    np.testing.assert_allclose(X - a * 2.0**k, ref, rtol=0, atol=tol)
+
+
+_OBJ = "v 0 0\nv 1 0\nv 0 1\nf 1 2 3\n"
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    encoding=st.sampled_from(["utf-8", "utf-8-sig", "utf-16", "utf-32", "utf-16-be"]),
+    junk=st.binary(max_size=64),
+    where=st.sampled_from(["none", "before", "after"]),
+)
+def test_property_malformed_files_are_refused_as_mesh_errors(
+    tmp_path_factory, encoding, junk, where
+):
+    data = _OBJ.encode(encoding)
+    data = {"none": data, "before": junk + data, "after": data + junk}[where]
+    path = tmp_path_factory.mktemp("m") / "m.obj"
+    path.write_bytes(data)
+    try:
+        V, F = ji.load_mesh_raw(path)
+    except ji.MeshFormatError:
+        return
+    except ValueError:
+        return
+    # what loads is the triangle itself: a BOM never costs the first vertex
+    assert F.shape[0] >= 1 and V.shape[0] >= 3
+    if where == "none":
+        assert encoding in ("utf-8", "utf-8-sig")
+        np.testing.assert_array_equal(V[:3, :2], [[0, 0], [1, 0], [0, 1]])
