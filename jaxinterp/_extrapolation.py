@@ -12,17 +12,21 @@ Log blending is defined for every `t` in exact arithmetic: the blended Jacobian 
   degenerate) its cotangent weights lose their precision and the corner Laplacian becomes
   numerically singular. This stays above the threshold while
 
-      |t| < ln(q_f / DEGENERATE_RTOL) / ln K_f.
+      -ln(q0_f / DEGENERATE_RTOL) / ln K_f < t < 1 + ln(q1_f / DEGENERATE_RTOL) / ln K_f,
+
+  measured past `t = 1` from the target's triangle (shape ratio `q1_f`), which the soup at
+  `t > 1` is mapped from by `U Sigma^(t-1) U^T`.
 
 - *Representability.* The soup's coordinates are those of the source scaled by up to
   `s_i^t`; while every `s_i^t` (and every blended edge-length ratio `(l1/l0)^t` of the
   edge-length realizations `bff`, `cetm`) lies in `[2^-E, 2^E]`, `E = WORKING_EXPONENT`, they
   stay in the working range of `jaxinterp._scale` (products of up to six coordinates within
-  about `1e+-231`): `|t| < E ln 2 / |ln s_i|`.
+  about `1e+-231`) around the nearer end: `-E ln 2 / |ln s_i| < t < 1 + E ln 2 / |ln s_i|`.
 
-The smaller bound over the faces gives the symmetric range `(-b, b)` of `Interpolator.t_range()`
-for log blending. It is a sufficient condition, stated so that a concrete `t` can be checked
-before anything is solved; the frame's own finiteness is checked after the solve as well.
+The tightest bounds over the faces give the range `(t_min, t_max)` of `Interpolator.t_range()`
+for log blending; it contains [0, 1]. It is a sufficient condition, stated so that a concrete
+`t` can be checked before anything is solved; the frame's own finiteness is checked after the
+solve as well.
 (For `bff`/`cetm` only the second bound applies: their degeneracy is the triangle inequality of
 the blended lengths, checked at run time.)
 """
@@ -57,23 +61,30 @@ def _bound(numerator: float | Array, log_x: Array) -> Array:
     return jnp.where(a > 0, numerator / jnp.where(a > 0, a, 1.0), jnp.inf)
 
 
-def log_face_bounds(interp) -> tuple[Float[Array, " F"], Float[Array, " F"]]:
-    """Per face, `(-b_f, b_f)`: log blending's soup is usable at `t` when `-b_f < t < b_f`.
+def _shape_ratio(V: Float[Array, "V 2"], F) -> Float[Array, " F"]:
+    """`|area| / longest edge^2` of every face."""
+    P = V[F]
+    e = P[:, [1, 2, 0]] - P
+    longest = jnp.max(jnp.sum(e * e, axis=-1), axis=-1)
+    return 0.5 * jnp.abs(e[:, 0, 0] * e[:, 1, 1] - e[:, 0, 1] * e[:, 1, 0]) / longest
 
+
+def log_face_bounds(interp) -> tuple[Float[Array, " F"], Float[Array, " F"]]:
+    """Per face, `(lo_f, hi_f)`: log blending's soup is usable at `t` when `lo_f < t < hi_f`.
+
+    Measured from the nearer end: before `t = 0` from the source (`-b0_f`), past `t = 1` from
+    the target (`1 + b1_f`), both of which are valid meshes, so the range always contains
+    [0, 1]: the soup triangle at `t > 1` is the target's triangle under `U Sigma^(t-1) U^T`.
     See the module docstring. `interp` is an `Interpolator` in working units.
     """
     conn = interp.conn
     if interp.realization.blends_edge_lengths:
         ratio = edge_lengths(interp.V1, conn.edges) / edge_lengths(interp.V0, conn.edges)
         b = jnp.min(_bound(LOG_RANGE, jnp.log(ratio))[conn.face_edges], axis=-1)
-        return -b, b
+        return -b, 1 + b
     s1, s2 = singular_values(interp.J)
-    P = interp.V0[conn.F]
-    e = P[:, [1, 2, 0]] - P
-    longest = jnp.max(jnp.sum(e * e, axis=-1), axis=-1)
-    area = 0.5 * jnp.abs(e[:, 0, 0] * e[:, 1, 1] - e[:, 0, 1] * e[:, 1, 0])
-    q = area / longest
-    degenerate = _bound(jnp.log(q / DEGENERATE_RTOL), jnp.log(s1) - jnp.log(s2))
+    log_K = jnp.log(s1) - jnp.log(s2)
     representable = jnp.minimum(_bound(LOG_RANGE, jnp.log(s1)), _bound(LOG_RANGE, jnp.log(s2)))
-    b = jnp.minimum(degenerate, representable)
-    return -b, b
+    b0 = _bound(jnp.log(_shape_ratio(interp.V0, conn.F) / DEGENERATE_RTOL), log_K)
+    b1 = _bound(jnp.log(_shape_ratio(interp.V1, conn.F) / DEGENERATE_RTOL), log_K)
+    return -jnp.minimum(b0, representable), 1 + jnp.minimum(b1, representable)

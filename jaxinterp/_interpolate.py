@@ -243,11 +243,12 @@ class Interpolator(eqx.Module):
             t_min = 1 / (1 - max x)  if max x > 1, else -inf.
 
         For log blending, valid for every `t` in exact arithmetic, the range is where float64
-        still represents the soup: `(-b, b)` with `b` the smallest over the faces of
-        `ln(q_f / 1e-12) / ln K_f` (a soup triangle of anisotropy `K_f^|t|` stays non-degenerate,
-        `q_f` the source's `|area| / longest edge^2`) and `64 ln 2 / |ln s|` (every blended
-        singular value `s^t`, or edge-length ratio `(l1/l0)^t` for `bff` and `cetm`, within
-        `2^+-64`); see `jaxinterp._extrapolation`.
+        still represents the soup, measured from the nearer end: below 0 from the source, past
+        1 from the target, by the smallest over the faces of `ln(q_f / 1e-12) / ln K_f` (a soup
+        triangle of anisotropy `K_f^|t|` stays non-degenerate, `q_f` the end's `|area| /
+        longest edge^2`) and `64 ln 2 / |ln s|` (every blended singular value `s^t`, or
+        edge-length ratio `(l1/l0)^t` for `bff` and `cetm`, within `2^+-64` of the end's); see
+        `jaxinterp._extrapolation`.
 
         The interval contains [0, 1]. (For `bff` and `cetm` a frame inside it may still fail the
         triangle inequality.) Python floats for a concrete interpolator, arrays under a trace.

@@ -392,7 +392,7 @@ def test_extrapolating_linear_and_sqrt_past_their_validity_names_t(blend):
             rf"t = {t:.6g} is outside \({t_min:.6g}, {t_max:.6g}\), the range of t where"
             rf" {blend} blending is valid for this mesh: at this t {quantity} is <= 0 on"
             rf" {faces.size} of its {len(F)} faces, the first being face {faces[0]}\..*"
-            r"blend='log' is valid for every t"
+            r"blend='log' extrapolates further"
         )
         # a concrete t: at call time, a ValueError with the value of t and the valid range
         with pytest.raises(ValueError, match=message):
@@ -410,8 +410,10 @@ def test_extrapolating_linear_and_sqrt_past_their_validity_names_t(blend):
     # inside the range: finite frames, also past t = 1 and below 0
     inside = jnp.asarray([t_min + 0.01, (1 + t_max) / 2])
     assert np.all(np.isfinite(np.asarray(interp(inside))))
-    # log blending extrapolates (tests/test_interpolate.py::test_log_extrapolation_is_finite)
-    assert ji.Interpolator(V0, V1, F, blend="log").t_range() == (-np.inf, np.inf)
+    # log blending extrapolates further, while float64 represents its soup
+    # (tests/test_nothing_silent.py::test_log_extrapolation_past_its_range_is_refused)
+    lo, hi = ji.Interpolator(V0, V1, F, blend="log").t_range()
+    assert lo < min(t_min, -10) and hi > max(t_max, 10)
 
 
 @pytest.mark.parametrize("realize", ["bff", "cetm"])

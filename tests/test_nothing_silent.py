@@ -36,7 +36,7 @@ def test_log_extrapolation_past_its_range_is_refused(grid_pair, realize, t):
     V0, V1, F = grid_pair
     interp = ji.Interpolator(V0, V1, F, realize=realize)
     lo, hi = interp.t_range()
-    assert -np.inf < lo < -10 and 10 < hi < np.inf and lo == -hi
+    assert -np.inf < lo < -10 and 10 < hi < np.inf
     with pytest.raises(ValueError, match=rf"t = {t:g} is outside \(-\S+, \S+\), the range of t"):
         interp.solve(t)
 
@@ -44,8 +44,8 @@ def test_log_extrapolation_past_its_range_is_refused(grid_pair, realize, t):
 def test_log_extrapolation_inside_its_range_is_finite(grid_pair):
     V0, V1, F = grid_pair
     interp = ji.Interpolator(V0, V1, F, realize="lscm")
-    _, hi = interp.t_range()
-    frame = interp.solve(np.array([-0.5 * hi, 0.5 * hi]))
+    lo, hi = interp.t_range()
+    frame = interp.solve(np.array([0.5 * lo, 0.5 * hi]))
     assert np.all(np.isfinite(np.asarray(frame.vertices)))
     assert np.all(np.asarray(frame.stats["converged"]))
 
@@ -280,9 +280,9 @@ def lscm_interp(grid_pair):
 @FEW
 @given(u=st.floats(-3.0, 3.0))
 def test_property_log_t_is_refused_or_gives_a_finite_converged_frame(lscm_interp, u):
-    _, hi = lscm_interp.t_range()
-    t = u * hi  # up to three times past the range, either side
-    if abs(t) >= hi:
+    lo, hi = lscm_interp.t_range()
+    t = u * (hi if u > 0 else -lo)  # up to three times past the range, either side
+    if not lo < t < hi:
         with pytest.raises(ValueError, match="is outside"):
             lscm_interp.solve(t)
         return
