@@ -135,6 +135,28 @@ def _planar(V, path: pathlib.Path):
         raise InputError(_one_line(err)) from None
 
 
+def _size_hint(path: pathlib.Path) -> tuple[int, int]:
+    """`(n_vertices, n_faces)` of a mesh file from a scan of its bytes, without parsing it (the
+    counts of `v ` and `f ` lines of an OBJ file, the header of an OFF file), so that the memory
+    check can refuse a mesh far too large before the parse and the mesh checks take minutes.
+    `(3, 1)` (no refusal) when the file does not look like either."""
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return 3, 1
+    if path.suffix.lower() == ".obj":
+        count = lambda key: data.count(b"\n" + key) + data.startswith(key)
+        return max(3, count(b"v ")), max(1, count(b"f "))
+    for line in data[:4096].splitlines()[1:]:  # the counts after the OFF header
+        tokens = line.split(b"#", 1)[0].split()
+        if len(tokens) >= 2:
+            try:
+                return max(3, int(tokens[0])), max(1, int(tokens[1]))
+            except ValueError:
+                break
+    return 3, 1
+
+
 def _load_raw(path: pathlib.Path, what: str):
     """`(V (n, 2), F as in the file)`; InputError for a missing, unreadable or malformed file."""
     import jaxinterp as ji
@@ -454,6 +476,7 @@ def _interpolate(args: argparse.Namespace) -> int:
     _jax()
     import jaxinterp as ji
 
+    _check_run_memory(ji, *_size_hint(source), args.realize, T, args.batch)  # before parsing
     V0, V1, F_file, F = _load_pair(source, target)
     _check_run_memory(ji, V0.shape[0], F.shape[0], args.realize, T, args.batch)
     inputs = [source, target]
@@ -697,7 +720,7 @@ def _report(args: argparse.Namespace) -> int:
         "n_faces": int(F.shape[0]),
         "frames": rows,
     }
-    text = json.dumps(report, indent=2) + "\n"
+    text = _run_record.strict_json(report)
     if args.json == "-":
         sys.stdout.write(text)
         return 0
@@ -709,7 +732,7 @@ def _report(args: argparse.Namespace) -> int:
         del r["_label"]
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)
-        _atomic_write_text(json_path, json.dumps(report, indent=2) + "\n")
+        _atomic_write_text(json_path, text)
     return 0
 
 

@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from . import _run_record
+
 __all__ = ["DEFORMATIONS", "demo_deformation", "figure_handles", "run_demo"]
 
 DEFORMATIONS = ("arap", "tutte", "cauchy")
@@ -293,7 +295,7 @@ def run_demo(
         **files,
     }
     if out is not None:
-        text = json.dumps(summary, indent=2)
+        text = json.dumps(_run_record.json_safe(summary), indent=2, allow_nan=False)
         tmp = out / ".summary.json.tmp"
         tmp.write_text(text + "\n")
         tmp.replace(out / "summary.json")

@@ -47,19 +47,20 @@ def sha256_file(path: pathlib.Path) -> str:
     return h.hexdigest()
 
 
-def _finite(obj: Any) -> Any:
+def json_safe(obj: Any) -> Any:
+    """`obj` with every float that is not finite replaced by `None` (for strict JSON)."""
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
+        return {k: json_safe(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
+        return [json_safe(v) for v in obj]
     return obj
 
 
 def strict_json(obj: Any) -> str:
     """`obj` as strict JSON text (NaN and Inf as `null`; the caller says why next to it)."""
-    return json.dumps(_finite(obj), indent=2, allow_nan=False) + "\n"
+    return json.dumps(json_safe(obj), indent=2, allow_nan=False) + "\n"
 
 
 def identity(options: dict[str, Any], inputs: dict[str, pathlib.Path]) -> dict[str, Any]:

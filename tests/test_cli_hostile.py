@@ -182,3 +182,17 @@ def test_a_single_ctrl_c_stops_the_run_with_130_leaving_complete_frames(work):
     assert not [p for p in out.iterdir() if p.name.startswith(".jaxinterp-tmp-")]
     for p in out.glob("frame_*.obj"):
         assert ji.load_mesh_raw(p)[0].shape == (V0.shape[0], 3)
+
+
+def test_a_mesh_too_large_is_refused_before_it_is_parsed(work, capsys, monkeypatch):
+    V, F = meshes.grid(30)
+    ji.save_mesh(work / "large.obj", V, F)
+    with open(work / "large.obj", "a") as f:
+        f.write("f 1 2 x\n")  # malformed at the end: a parse would say so
+    monkeypatch.setenv("JAXINTERP_MEMORY_LIMIT", "1M")
+    rc, err = cli(
+        work, "interpolate", "large.obj", "large.obj", "--t", "0.5", "--out", "large",
+        capsys=capsys,
+    )  # fmt: skip
+    assert rc == 1 and "faces" in err and "needs about" in err
+    assert "malformed" not in err and "Cholesky" not in err and "--batch" in err
