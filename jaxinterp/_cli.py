@@ -336,7 +336,7 @@ def _run_interpolation(interp, ts, batch: int, progress: bool, **kwargs):
 MANIFEST = _run_record.MANIFEST
 
 
-def _run_options(args, ts, n_vertices: int, n_faces: int) -> dict[str, Any]:
+def _run_identity(args, ts, n_vertices: int, n_faces: int) -> dict[str, Any]:
     """The options a resumed run must share with the run it finishes."""
     return {
         "blend": args.blend,
@@ -480,7 +480,7 @@ def _interpolate(args: argparse.Namespace) -> int:
     V0, V1, F_file, F = _load_pair(source, target)
     _check_run_memory(ji, V0.shape[0], F.shape[0], args.realize, T, args.batch)
     inputs = [source, target]
-    options = _run_options(args, ts, int(V0.shape[0]), int(F.shape[0]))
+    options = _run_identity(args, ts, int(V0.shape[0]), int(F.shape[0]))
     identity = _run_record.identity(options, {"source": source, "target": target})
     manifest = _run_record.read_manifest(out) if out.is_dir() else None
     previous: dict | None = None
