@@ -11,12 +11,16 @@ line on stderr. The memory estimate (`jaxinterp._memory`) is checked for the who
 anything is computed; `JAXINTERP_MEMORY_LIMIT` sets the memory taken as available (`2G`, `512M`)
 or turns the check off (`off`).
 
-Every file is written atomically (a temporary file in the same folder, flushed, then renamed over
-the final name), so a run that is killed leaves complete files and temporary ones, never a
-truncated frame. Frames are written batch by batch as they are computed; `--resume` finishes an
-interrupted run: it removes the temporary files, keeps the frames that are complete and computes
-the others, and writes report.json (with the errors of every frame, recomputed from the files)
-and the figures as an uninterrupted run would.
+Every file is written complete into the run's temporary folder inside the output folder, recorded
+with its content hash in the run's manifest `.jaxinterp-run.json` (with the content hashes of the
+inputs and the options), then renamed into place (`jaxinterp._run_record`): a run that is killed
+leaves complete files, never a truncated frame. Frames are written batch by batch as they are
+computed; `--resume` finishes an interrupted run: it refuses other inputs or options (saying which
+differ), keeps the frames whose content is the recorded one and computes the others, and writes
+report.json (with the errors of every frame, recomputed from the files) and the figures as an
+uninterrupted run would. `--force` deletes only the files that a manifest records this tool
+writing there (never an input). A single Ctrl-C stops the run with exit status 130. JSON reports
+are strict JSON (`null`, with a `null_reason`, for a value that is not finite).
 """
 
 from __future__ import annotations
@@ -889,8 +893,9 @@ def build_parser() -> argparse.ArgumentParser:
         "-f",
         action="store_true",
         help=(
-            "write into a non-empty output folder (overwriting earlier results there; inputs are "
-            "never overwritten)"
+            "write into a non-empty output folder: the files an earlier run recorded writing there"
+            " (in .jaxinterp-run.json, with their content) are deleted first; inputs and files"
+            " the tool did not write are never deleted"
         ),
     )
     p.add_argument(
