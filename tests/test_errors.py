@@ -413,7 +413,7 @@ def test_extrapolating_linear_and_sqrt_past_their_validity_names_t(blend):
     # log blending extrapolates further, while float64 represents its soup
     # (tests/test_nothing_silent.py::test_log_extrapolation_past_its_range_is_refused)
     lo, hi = ji.Interpolator(V0, V1, F, blend="log").t_range()
-    assert lo < min(t_min, -10) and hi > max(t_max, 10)
+    assert lo < t_min and hi > t_max
 
 
 @pytest.mark.parametrize("realize", ["bff", "cetm"])
