@@ -423,8 +423,8 @@ def _check_run_memory(ji, n_vertices: int, n_faces: int, realize: str, T: int, b
     all `T` frames, `batch` per call (the host solver's factor cache grows across calls), with
     the default options of `realize` on this machine, plus what the command line keeps per
     frame (the frames, their errors, report rows). `JAXINTERP_MEMORY_LIMIT` sets the memory
-    taken as available, or turns the check off (`off`). Called first with the sizes unknown
-    (3 vertices, 1 face: an absurd `--frames` is refused before anything is read)."""
+    taken as available, or turns the check off (`off`). Called first with the sizes counted in
+    the source file's lines (`_size_hint`, before it is parsed), then with the parsed mesh."""
     from ._memory import check_interpolation_memory
     from ._realization import realization
 
@@ -452,7 +452,8 @@ def _interpolate(args: argparse.Namespace) -> int:
             raise InputError(
                 f"--frames must be at least 2 (or use --t for one frame), got {args.frames}"
             )
-        _check_run_memory(None, 3, 1, args.realize, args.frames, args.batch)  # before any list
+        # before any per-frame list, and before the files are parsed (their line counts)
+        _check_run_memory(None, *_size_hint(source), args.realize, args.frames, args.batch)
         ts = np.linspace(0.0, 1.0, args.frames)
     T = len(ts)
     width = max(3, len(str(T - 1)))
@@ -480,7 +481,8 @@ def _interpolate(args: argparse.Namespace) -> int:
     _jax()
     import jaxinterp as ji
 
-    _check_run_memory(ji, *_size_hint(source), args.realize, T, args.batch)  # before parsing
+    if args.t is not None:  # one frame: before parsing, from the file's line counts
+        _check_run_memory(ji, *_size_hint(source), args.realize, T, args.batch)
     V0, V1, F_file, F = _load_pair(source, target)
     _check_run_memory(ji, V0.shape[0], F.shape[0], args.realize, T, args.batch)
     inputs = [source, target]
