@@ -20,7 +20,7 @@ from jaxtyping import Array, Float, Int
 
 from ._blend import Blend, blend_jacobians
 from ._laplacian import cotangents, edge_laplacian
-from ._linear_solve import LinearSolver, default_solver
+from ._linear_solve import Cholesky, LinearSolver, default_solver
 from ._local_global import poisson_rhs, poisson_solve
 from ._realization import AbstractRealization
 
@@ -66,6 +66,10 @@ class Baxter(AbstractRealization):
     """
 
     solver: LinearSolver = eqx.field(default_factory=default_solver)
+
+    def supports_float32(self) -> bool:
+        # One direct solve, factored and solved in float64 on the host whatever the dtype.
+        return isinstance(self.solver, Cholesky)
 
     def __call__(self, interp, t):
         conn = interp.conn

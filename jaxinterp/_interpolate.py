@@ -73,10 +73,11 @@ _X64_HINT = (
 
 
 def _check_precision(realize: AbstractRealization) -> None:
-    """Refuses, or warns about, float32 (JAX without `jax_enable_x64`), which the realizations
-    do not support yet: the host solver's factorization cannot reach its residual check
-    (`ValueError` naming it), and every other solve loses digits silently (`UserWarning`)."""
-    if jax.config.read("jax_enable_x64"):
+    """Refuses, or warns about, float32 (JAX without `jax_enable_x64`) for the realizations that
+    do not support it yet (`AbstractRealization.supports_float32`: LSCM and Baxter with the host
+    solver do): with the host solver their iterations cannot reach their float64 tolerances
+    (`ValueError` naming the realization), and other solves lose digits (`UserWarning`)."""
+    if jax.config.read("jax_enable_x64") or realize.supports_float32():
         return
     solvers = [getattr(realize, k, None) for k in ("solver", "newton_solver")]
     name = type(realize).__name__

@@ -25,7 +25,7 @@ from ._align import normalize_area
 from ._connectivity import Connectivity
 from ._host_solve import host_spd_solve
 from ._laplacian import EdgeLaplacian, cotangents, edge_laplacian
-from ._linear_solve import CG, LinearSolver, SolveStats, default_solver, spd_solve
+from ._linear_solve import CG, Cholesky, LinearSolver, SolveStats, default_solver, spd_solve
 from ._realization import AbstractRealization
 from ._soup import triangle_areas
 
@@ -117,6 +117,10 @@ class LSCM(AbstractRealization):
     """
 
     solver: LinearSolver = eqx.field(default_factory=default_solver)
+
+    def supports_float32(self) -> bool:
+        # One direct solve, factored and solved in float64 on the host whatever the dtype.
+        return isinstance(self.solver, Cholesky)
 
     def __call__(self, interp, t):
         P = interp.soup(t)

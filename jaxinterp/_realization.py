@@ -30,6 +30,12 @@ class AbstractRealization(eqx.Module):
     def check(self, conn) -> None:
         """Raises `ValueError` if the mesh `conn` is one this realization does not support."""
 
+    def supports_float32(self) -> bool:
+        """Whether this realization, with its options, gives float32 frames within `1e-4` of the
+        float64 frame (relative to the bounding-box diagonal; `tests/test_float32.py`). Where
+        not, an interpolator built without `jax_enable_x64` refuses or warns."""
+        return False
+
 
 def _registry() -> dict[str, Callable[[], AbstractRealization]]:
     from ._baxter import Baxter

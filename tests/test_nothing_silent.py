@@ -176,8 +176,10 @@ def test_float32_is_refused_or_warned_about():
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.split("\n")
-    for realize in ("lscm", "arap", "baxter", "bff"):
+    for realize in ("arap", "bff"):
         assert f"{realize} refused True" in lines
+    for realize in ("lscm", "baxter"):  # supported in float32 (tests/test_float32.py)
+        assert f"{realize} accepted" in lines
     assert "cg warned True" in lines
 
 
