@@ -59,6 +59,12 @@ from ._outline import (
     mesh_from_outline as mesh_from_outline,
     star_outline as star_outline,
 )
+from ._pose_blend import (
+    PoseBlend as PoseBlend,
+    blend_pose_jacobians as blend_pose_jacobians,
+    pose_angles as pose_angles,
+    pose_distortion_error as pose_distortion_error,
+)
 from ._realization import AbstractRealization as AbstractRealization
 from ._soup import soup_triangles as soup_triangles
 
