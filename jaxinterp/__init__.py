@@ -38,6 +38,11 @@ from ._io import (
     load_mesh_raw as load_mesh_raw,
     save_mesh as save_mesh,
 )
+from ._keyframes import (
+    Keyframes as Keyframes,
+    bspline_knots as bspline_knots,
+    bspline_weights as bspline_weights,
+)
 from ._laplacian import EdgeLaplacian as EdgeLaplacian
 from ._linear_solve import CG as CG, Cholesky as Cholesky, SolveStats as SolveStats
 from ._local_global import LocalGlobal as LocalGlobal
