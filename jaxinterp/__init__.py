@@ -70,6 +70,7 @@ from ._pose_blend import (
     pose_angles as pose_angles,
     pose_distortion_error as pose_distortion_error,
 )
+from ._pose_ik import PoseIK as PoseIK, pose_ik as pose_ik
 from ._realization import AbstractRealization as AbstractRealization
 from ._soup import soup_triangles as soup_triangles
 
