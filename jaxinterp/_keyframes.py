@@ -158,9 +158,7 @@ class Keyframes(eqx.Module):
         self.times = jnp.asarray(_check_times(times, n))
         self.spline, self.knots, self.degree = spline, knots, min(3, n - 1)
         if spline == "bspline":
-            self.blend = PoseBlend(
-                poses, F, reference, blend, realize, check_memory=check_memory
-            )
+            self.blend = PoseBlend(poses, F, reference, blend, realize, check_memory=check_memory)
             self.segments = ()
         else:
             self.blend = None
