@@ -64,13 +64,12 @@ from ._outline import (
     mesh_from_outline as mesh_from_outline,
     star_outline as star_outline,
 )
-from ._pose_blend import (
-    PoseBlend as PoseBlend,
+from ._pose_blend import PoseBlend as PoseBlend, pose_distortion_error as pose_distortion_error
+from ._pose_ik import PoseIK as PoseIK, pose_ik as pose_ik
+from ._pose_kernel import (
     blend_pose_jacobians as blend_pose_jacobians,
     pose_angles as pose_angles,
-    pose_distortion_error as pose_distortion_error,
 )
-from ._pose_ik import PoseIK as PoseIK, pose_ik as pose_ik
 from ._realization import AbstractRealization as AbstractRealization
 from ._soup import soup_triangles as soup_triangles
 

@@ -211,7 +211,7 @@ class Keyframes(eqx.Module):
             return PoseBlend.solve(self.blend, w / w.sum(-1, keepdims=True))
         if traced:
             return _piecewise(self, jnp.asarray(t))
-        return _piecewise_concrete(self, t)
+        return _piecewise_concrete(self, np.asarray(t))
 
     def __call__(self, t: Float[ArrayLike, "*T"]) -> Float[Array, "*T V 2"]:
         return Keyframes.solve(self, t).vertices

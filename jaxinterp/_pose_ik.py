@@ -23,7 +23,6 @@ generalized) comes first; `(alpha, tau)` is the extra one the user's drag asks f
 """
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
@@ -76,7 +75,7 @@ def _residual(y: dict, args) -> Array:
 @eqx.filter_jit
 def _solve(pb, y0, handles, targets, lam, w_reg, solver, max_steps: int, rigid: bool):
     args = (pb, handles, targets, lam, w_reg, rigid)
-    sol = optx.least_squares(
+    sol: optx.Solution = optx.least_squares(
         _residual, solver, y0, args, max_steps=max_steps, throw=False, options={"jac": "fwd"}
     )
     y = sol.value
