@@ -3,6 +3,7 @@
     jaxinterp interpolate SOURCE TARGET --frames 16 --blend log --realize arap --out DIR [--resume]
     jaxinterp report SOURCE TARGET FRAME... [--json PATH]
     jaxinterp demo [--out DIR] [--faces N] [--frames N]
+    jaxinterp animate KEY0 KEY1 KEY2 ... --times 0,1,3 --spline bspline --fps 10 --out DIR
 
 Exit status: 0 on success, 2 for a usage error (argparse), 1 for an input error (a missing or
 malformed file, mismatched connectivity, a flipped target face, an output that would overwrite an
@@ -949,6 +950,9 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     d.set_defaults(func=_demo)
+    from ._cli_animate import add_parser as add_animate  # the `animate` command (keyframes)
+
+    add_animate(sub)
     return parser
 
 

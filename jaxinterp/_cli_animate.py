@@ -1,0 +1,383 @@
+"""`jaxinterp animate KEY0 KEY1 KEY2 ... --times ... --spline ... --fps ... --out DIR`.
+
+Keyframe animation through several poses (`jaxinterp.Keyframes`), with the output of
+`jaxinterp interpolate`: the frames (frame_000.obj, ...) at `t = t_0 + k / fps` up to the last
+key time, an animation playing at `fps`, the figures errors.png (texture, |K_err|, |D_err| of
+the middle frame), histograms.png and curves.png (log K and log D over time, mean and max over
+the faces, with the key times marked), and report.json. Every file is written atomically;
+`--resume` finishes an interrupted run (the complete frames are kept).
+
+The errors of a frame (report, figures, colours): for `--spline piecewise` Eq. (5)-(6) against
+its segment's keys; for `--spline bspline` the hull bound of `jaxinterp.pose_distortion_error`
+(relative to the first key: `log K` within `[0, max_i log K_i]`, `log D` within the range of
+the keys' `log D_i`; Eq. 5-6 for two keys).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import pathlib
+import sys
+import time
+from typing import Any
+
+from ._cli import (
+    BLENDS,
+    FRAME_RE,
+    MANIFEST,
+    InputError,
+    _atomic_write_text,
+    _check_exists,
+    _check_outputs,
+    _complete_frame,
+    _frame_summary,
+    _jax,
+    _load_raw,
+    _number,
+    _one_line,
+    _positive_float,
+    _positive_int,
+    _prepare_out_dir,
+    _remove_temp_files,
+    _run_interpolation,
+    _save_figure,
+)
+
+SPLINES = ("bspline", "piecewise")
+SOUP_REALIZATIONS = ("lscm", "arap", "aeap")
+REALIZATIONS = ("lscm", "arap", "aeap", "baxter", "bff", "cetm")
+
+
+class _Solver:
+    """What `_cli._solve_frames` needs of an interpolator: `solve(t)` and `V0`."""
+
+    def __init__(self, kf, V0):
+        self.kf, self.V0 = kf, V0
+
+    def solve(self, t):
+        return self.kf.solve(t)
+
+
+def _times(args, n: int):
+    import numpy as np
+
+    if args.times is None:
+        return np.arange(n, dtype=np.float64)
+    try:
+        times = np.array([float(x) for x in args.times.split(",")], dtype=np.float64)
+    except ValueError:
+        raise InputError(
+            f"--times must be {n} comma-separated numbers, got {args.times!r}"
+        ) from None
+    if times.shape != (n,) or not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
+        raise InputError(
+            f"--times must be {n} finite, strictly increasing seconds (one a key), got"
+            f" {args.times!r}"
+        )
+    return times
+
+
+def _load_keys(paths):
+    import numpy as np
+
+    import jaxinterp as ji
+
+    V0, F_file = _load_raw(paths[0], "key 0")
+    keys = [V0]
+    for i, path in enumerate(paths[1:], start=1):
+        V, F = _load_raw(path, f"key {i}")
+        try:
+            ji.check_same_faces(F_file, F, names=(str(paths[0]), str(path)))
+        except ValueError as err:
+            raise InputError(_one_line(err)) from None
+        if V.shape != V0.shape:
+            raise InputError(f"{path} has {V.shape[0]} vertices, {paths[0]} {V0.shape[0]}")
+        keys.append(V)
+    F = F_file
+    for i, V in enumerate(keys[1:], start=1):
+        try:
+            _, _, F = ji.check_pair(V0, V, F_file, names=(str(paths[0]), str(paths[i])))
+        except ValueError as err:
+            raise InputError(_one_line(err)) from None
+    return np.stack(keys), F_file, F
+
+
+def _errors(kf, keys, X, ts, F, spline):
+    """Per frame `(|K_err|, |D_err|, flipped)`, `(T, F)` each (see the module docstring)."""
+    jax = _jax()
+    import numpy as np
+
+    import jaxinterp as ji
+
+    jnp = jax.numpy
+    if spline == "piecewise":
+        times = np.asarray(kf.times)
+        k = np.clip(np.searchsorted(times, ts, side="right") - 1, 0, len(times) - 2)
+        one = lambda A, B, Vt: ji.distortion_error(A, B, Vt, F)
+        K, D = jax.jit(jax.vmap(one))(keys[k], keys[k + 1], jnp.asarray(X))
+    else:
+        K, D = jax.jit(jax.vmap(lambda Vt: ji.pose_distortion_error(kf.blend, Vt)))(X)
+    flip = jax.jit(jax.vmap(lambda Vt: ji.flipped_faces(Vt, F)))(jnp.asarray(X))
+    return np.abs(np.asarray(K)), np.abs(np.asarray(D)), np.asarray(flip)
+
+
+def _curves(out, keys, X, ts, times, F, title):
+    import numpy as np
+
+    from . import _plot
+    from ._plot import _distortion
+
+    fig = _plot._figure(figsize=(11.0, 3.8), layout="constrained")
+    axes = fig.subplots(1, 2)
+    lK, lD = [], []
+    for Vt in X:
+        K, D = _distortion(keys[0], Vt, F)
+        lK.append(np.log(K))
+        lD.append(np.log(D))
+    for ax, v, name in ((axes[0], np.array(lK), "log K"), (axes[1], np.array(lD), "log D")):
+        ax.plot(ts, v.mean(axis=1), label="mean over faces")
+        ax.plot(ts, v.max(axis=1), label="max")
+        ax.plot(ts, v.min(axis=1), label="min")
+        for tk in times:
+            ax.axvline(tk, color="0.7", linewidth=0.8, zorder=0)
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel(f"{name} (relative to key 0)")
+        ax.legend(fontsize=8)
+    fig.suptitle(title)
+    _save_figure(fig, out / "curves.png")
+
+
+def _animate(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    paths = [pathlib.Path(p) for p in args.keys]
+    if len(paths) < 2:
+        raise InputError("animate needs at least 2 keyframes")
+    if args.spline == "bspline" and args.realize not in SOUP_REALIZATIONS:
+        raise InputError(
+            f"--spline bspline blends per face: --realize must be one of {SOUP_REALIZATIONS},"
+            f" got {args.realize}"
+        )
+    times = _times(args, len(paths))
+    n_frames = int(math.floor((times[-1] - times[0]) * args.fps + 1e-9)) + 1
+    ts = times[0] + np.arange(n_frames) / args.fps
+    if n_frames < 2 or ts[-1] < times[-1] - 1e-9:
+        ts = np.append(ts, times[-1])
+    T = len(ts)
+    out = pathlib.Path(args.out)
+    width = max(3, len(str(T - 1)))
+    frame_names = [f"frame_{i:0{width}d}.{args.frame_format}" for i in range(T)]
+    animation = None if args.no_animation else f"animation.{args.format}"
+    figures = [] if args.no_figures else ["errors.png", "histograms.png", "curves.png"]
+    names = frame_names + figures + ["report.json"] + ([animation] if animation else [])
+    for p in paths:
+        _check_exists(p, "keyframe")
+    _prepare_out_dir(out, args.force or args.resume)
+    _check_outputs([out / n for n in names], paths)
+
+    _jax()
+    import jaxinterp as ji
+
+    keys, F_file, F = _load_keys(paths)
+    identity = {
+        "command": "animate",
+        "keys": [str(p) for p in paths],
+        "times": times.tolist(),
+        "spline": args.spline,
+        "knots": args.knots,
+        "blend": args.blend,
+        "realize": args.realize,
+        "frame_format": args.frame_format,
+        "t": ts.tolist(),
+        "n_vertices": int(keys.shape[1]),
+        "n_faces": int(F.shape[0]),
+    }
+    if args.resume and out.is_dir():
+        _check_resumable(out, identity, frame_names)
+    try:
+        kf = ji.Keyframes(
+            keys, times, F, spline=args.spline, blend=args.blend, realize=args.realize,
+            knots=args.knots,
+        )  # fmt: skip
+    except ValueError as err:
+        raise InputError(_one_line(err)) from None
+
+    X = np.zeros((T,) + keys.shape[1:], dtype=np.float64)
+    done: list[int] = []
+    if out.is_dir() and (args.resume or args.force):
+        _remove_temp_files(out, names + [MANIFEST])
+    if args.resume and out.is_dir():
+        for i, name in enumerate(frame_names):
+            Vt = _complete_frame(out / name, keys.shape[1], F_file)
+            if Vt is not None:
+                X[i] = Vt
+                done.append(i)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.force and not args.resume:
+        keep = set(frame_names)
+        for p in out.iterdir():
+            if FRAME_RE.match(p.name) and p.name not in keep and p.is_file():
+                _check_outputs([p], paths)
+                p.unlink()
+    _atomic_write_text(out / MANIFEST, json.dumps(identity, indent=2) + "\n")
+    todo = [i for i in range(T) if i not in set(done)]
+
+    def write_batch(indices, frames, _stats):
+        for i, Vt in zip(indices, frames, strict=True):
+            if not np.all(np.isfinite(Vt)):
+                raise InputError(f"the animation produced non-finite vertices in frame {i}")
+            ji.save_mesh(out / frame_names[i], Vt, F_file)
+            X[i] = Vt
+
+    progress = sys.stderr.isatty() if args.progress is None else args.progress
+    start = time.perf_counter()
+    _, stats = _run_interpolation(
+        _Solver(kf, keys[0]), ts, args.batch, progress, todo=todo, on_batch=write_batch,
+        done=len(done),
+    )  # fmt: skip
+    elapsed = time.perf_counter() - start
+
+    K, D, flip = _errors(kf, keys, X, ts, F, args.spline)
+    rows = []
+    for i in range(T):
+        row: dict[str, Any] = {"index": i, "t": float(ts[i]), "file": frame_names[i]}
+        row.update(_frame_summary(K[i], D[i], flip[i]))
+        k = todo.index(i) if i in todo else None
+        row["stats"] = None if k is None else {n: _number(v[k]) for n, v in stats.items()}
+        if args.spline == "bspline":
+            row["weights"] = _number(kf.weights(ts[i]))
+        rows.append(row)
+    mid = T // 2
+    report = {
+        **identity,
+        "solve_seconds": elapsed,
+        "fps": args.fps,
+        "error_bound": "segment (Eq. 5-6)" if args.spline == "piecewise" else "hull of the keys",
+        "summary": {
+            "max_abs_K_err": float(K.max()),
+            "max_abs_D_err": float(D.max()),
+            "mean_abs_K_err": float(K.mean()),
+            "mean_abs_D_err": float(D.mean()),
+            "max_flipped_faces": int(flip.sum(axis=1).max()),
+            "middle_frame": mid,
+        },
+        "animation": animation,
+        "figures": figures,
+        "frames": rows,
+    }
+    if args.resume:
+        report["resumed_frames"] = done
+    from . import _plot
+
+    title = f"{args.spline} keyframes, {args.blend} blending, {args.realize}"
+    if figures:
+        fig = _plot._figure(figsize=(13.0, 4.2), layout="constrained")
+        axes = fig.subplots(1, 3)
+        _plot.frame_errors(X[mid], F, None, ax=axes[0], texture_from=keys[0], title="texture")
+        _plot.frame_errors(X[mid], F, K[mid], ax=axes[1], title="|K_err|")
+        _plot.frame_errors(X[mid], F, D[mid], ax=axes[2], title="|D_err|")
+        fig.suptitle(f"{title}: frame {mid} (t = {ts[mid]:.3g} s)")
+        _save_figure(fig, out / "errors.png")
+        fig = _plot.error_histograms(K[mid], D[mid], title=f"frame {mid} (t = {ts[mid]:.3g} s)")
+        _save_figure(fig, out / "histograms.png")
+        _curves(out, keys, X, ts, times, F, title)
+    if animation:
+        values = {"D": D, "K": K}.get(args.color)
+        _plot.save_animation(
+            X, F, out / animation, values=values, fps=args.fps,
+            titles=[f"t = {t:.2f} s" for t in ts],
+            texture_from=keys[0] if args.color == "texture" else None,
+            label=f"|{args.color}_err|" if values is not None else None,
+        )  # fmt: skip
+    _atomic_write_text(out / "report.json", json.dumps(report, indent=2) + "\n")
+    (out / MANIFEST).unlink(missing_ok=True)
+    s = report["summary"]
+    print(
+        f"wrote {T} frame(s) of {F.shape[0]} faces through {len(paths)} keys to {out}"
+        f" ({args.spline}, {args.blend} blending, {args.realize}, {elapsed:.1f} s): max |K_err|"
+        f" {s['max_abs_K_err']:.4g}, max |D_err| {s['max_abs_D_err']:.4g}, at most"
+        f" {s['max_flipped_faces']} flipped face(s)"
+    )
+    return 0
+
+
+def _check_resumable(out: pathlib.Path, mine: dict[str, Any], frame_names) -> None:
+    """Refuse to resume into a folder whose frames another run wrote (named by its manifest,
+    or by its report.json once complete)."""
+    identity = None
+    for name in (MANIFEST, "report.json"):
+        try:
+            data = json.loads((out / name).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            continue
+        identity = {k: data.get(k) for k in mine}
+        break
+    has_frames = any((out / n).exists() for n in frame_names)
+    if identity is None:
+        if has_frames:
+            raise InputError(
+                f"--resume: cannot tell which run wrote the frames in {out} (no report.json and"
+                f" no {MANIFEST}); rerun with --force to recompute them"
+            )
+        return
+    diff = [k for k in mine if identity.get(k) != mine[k]]
+    if diff and has_frames:
+        raise InputError(
+            f"--resume: the frames in {out} come from a different run ({', '.join(diff)}"
+            " differ); resume with the same options, or rerun with --force"
+        )
+
+
+def add_parser(sub) -> None:
+    """Adds the `animate` command to the `jaxinterp` parser's subcommands `sub`."""
+    a = sub.add_parser(
+        "animate",
+        help="animate through several keyframes (B-spline pose blending or key to key)",
+        description=__doc__.split("\n\n", 1)[1],
+    )
+    a.add_argument("keys", metavar="KEY", nargs="+", help="keyframe meshes, in time order")
+    a.add_argument("--out", "-o", required=True, metavar="DIR", help="the output folder")
+    a.add_argument(
+        "--times",
+        default=None,
+        metavar="T0,T1,...",
+        help="the key times in seconds, comma-separated, increasing (default 0,1,2,...)",
+    )
+    a.add_argument(
+        "--spline",
+        choices=SPLINES,
+        default="bspline",
+        help=(
+            "bspline: C2 cubic B-spline pose blending, the bounds of log blending at every t"
+            " (approximates the inner keys); piecewise: the paper's method key to key (through"
+            " the keys, C0 there); default bspline"
+        ),
+    )
+    a.add_argument(
+        "--knots",
+        choices=("times", "uniform", "chordal"),
+        default="times",
+        help="the B-spline's knots (default times: averaging of the key times)",
+    )
+    a.add_argument("--blend", choices=BLENDS, default="log", help="the blending (default log)")
+    a.add_argument(
+        "--realize",
+        choices=REALIZATIONS,
+        default="arap",
+        help="the realization (bspline: lscm, arap or aeap); default arap",
+    )
+    a.add_argument("--fps", type=_positive_float, default=10.0, help="frames per second")
+    a.add_argument("--force", "-f", action="store_true", help="write into a non-empty folder")
+    a.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
+    a.add_argument("--format", choices=("gif", "mp4"), default="gif", help="animation format")
+    a.add_argument("--no-animation", action="store_true", help="do not write the animation")
+    a.add_argument("--no-figures", action="store_true", help="do not write the PNG figures")
+    a.add_argument(
+        "--color", choices=("D", "K", "texture", "none"), default="D", help="animation colours"
+    )
+    a.add_argument("--frame-format", choices=("obj", "off"), default="obj")
+    a.add_argument("--batch", type=_positive_int, default=8, metavar="B", help="frames a call")
+    a.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None)
+    a.set_defaults(func=_animate)
