@@ -120,6 +120,23 @@ def test_bspline_gradient_wrt_times(bspline):
     np.testing.assert_allclose(g_t, fd, rtol=1e-6, atol=1e-9)
 
 
+def test_chordal_knots(mesh):
+    """`knots="chordal"`: de Boor's averaging of the cumulated area-weighted RMS distances
+    between consecutive poses, mapped onto the key times' range (a NumPy reference)."""
+    V, F = mesh
+    P = _poses(V, F, 6)
+    times = np.array([1.0, 1.5, 2.0, 3.0, 3.5, 5.0])
+    kf = ji.Keyframes(P, times, F, knots="chordal")
+    A = meshes.signed_areas(V, F)
+    m = np.zeros(len(V))
+    np.add.at(m, F.ravel(), np.repeat(A / 3, 3))
+    d = np.sqrt([np.sum(m[:, None] * (P[k + 1] - P[k]) ** 2) / m.sum() for k in range(5)])
+    tau = times[0] + (times[-1] - times[0]) * np.r_[0, np.cumsum(d)] / d.sum()
+    inner = [tau[j : j + 3].mean() for j in (1, 2)]
+    expected = np.r_[[times[0]] * 4, inner, [times[-1]] * 4]
+    np.testing.assert_allclose(np.asarray(kf.knot_vector()), expected, atol=1e-14)
+
+
 def test_keyframes_errors(mesh):
     V, F = mesh
     P = _poses(V, F, 3)

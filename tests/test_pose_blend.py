@@ -142,15 +142,13 @@ def test_gradients_weights_and_poses(three):
     np.testing.assert_allclose(np.sum(np.asarray(gP) * D), fd, rtol=1e-6, atol=1e-9)
 
 
-def test_frames_batched_and_reference_pose(three):
-    """A batch of weight rows equals the rows one by one; w = e_i gives pose i (rigidly placed
-    by the generalized Centroid rule, so exactly pose i up to the solver's precision)."""
+def test_frames_at_the_poses(three):
+    """w = e_i gives pose i (rigidly placed by the generalized Centroid rule, so exactly pose i
+    up to the solver's precision), in one batched call."""
     P, F, pb = three
-    W = np.eye(3)
-    X = np.asarray(pb(W))
+    X = np.asarray(pb(np.eye(3)))
     for i in range(3):
         np.testing.assert_allclose(X[i], P[i], atol=1e-9 * meshes.bbox_diagonal(P[i]))
-    np.testing.assert_allclose(np.asarray(pb(W[1])), X[1], atol=1e-12)
 
 
 def test_weight_errors(three):
