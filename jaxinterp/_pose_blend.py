@@ -115,7 +115,7 @@ class PoseBlend(eqx.Module):
         if isinstance(P, np.ndarray):
             if self.check_memory:
                 _memory.check_interpolation_memory(
-                    P.shape[1], F.shape[0], self.realization, n_frames=P.shape[0]
+                    P.shape[1], F.shape[0], self.realization, n_frames=1
                 )
             for i in range(P.shape[0]):
                 _, _, F_i = check_pair(
