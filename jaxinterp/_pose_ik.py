@@ -15,12 +15,17 @@ simplex: log blending is defined for every `w`, and `lambda > 0` keeps them near
 The Jacobian of the residual is taken in forward mode through the frame, whose realizations
 differentiate their solves implicitly (LSCM's linear solve, Local/Global's stationary point), so
 no solver iteration is unrolled. Inside the least-squares loop the realization's linear solves
-are conjugate gradients (`jaxinterp.CG(rtol=cg_rtol)` in place of the host factorization
-`jaxinterp.Cholesky`, which fails there: optimistix's loop hands the host callback
-placeholder all-zero matrices). The frame's own rigid motion (the `Centroid` rule
-generalized) comes first; `(alpha, tau)` is the extra one the user's drag asks for
-(`rigid=False` drops it).
+are conjugate gradients (`jaxinterp.CG(rtol=cg_rtol, throw=False)`, in place of the host
+factorization `jaxinterp.Cholesky` or a CG that raises) and Local/Global does not raise either:
+optimistix's loop also evaluates the frame on placeholder all-zero inputs (observed: a host
+factorization handed an all-zero matrix, a CG that cannot converge on it), where a raising solve
+would abort the whole solve. The outcome is reported by the result's status and handle errors.
+
+The frame's own rigid motion (the `Centroid` rule generalized) comes first; `(alpha, tau)` is
+the extra one the user's drag asks for (`rigid=False` drops it).
 """
+
+import dataclasses
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -29,7 +34,8 @@ import optimistix as optx
 from jaxtyping import Array, ArrayLike, Float, Int
 
 from ._align import _rotate, area_centroid
-from ._linear_solve import CG, Cholesky
+from ._linear_solve import CG
+from ._local_global import LocalGlobal
 from ._pose_blend import PoseBlend, _frames
 
 SOLVERS = ("gauss-newton", "levenberg-marquardt")
@@ -51,6 +57,15 @@ class PoseIK(eqx.Module):
     handle_error: Float[Array, " H"]
     steps: Array
     result: optx.RESULTS
+
+
+def _quiet(realization, cg_rtol: float):
+    """`realization` with `CG(rtol=cg_rtol, throw=False)` solves and, for Local/Global,
+    `throw=False` (see the module docstring)."""
+    changes: dict = {"solver": CG(rtol=cg_rtol, throw=False)}
+    if isinstance(realization, LocalGlobal):
+        changes["throw"] = False
+    return dataclasses.replace(realization, **changes)
 
 
 def _weights_of(u: Array) -> Array:
@@ -114,7 +129,8 @@ def pose_ik(
     - `solver`: `"gauss-newton"`, `"levenberg-marquardt"` (default) or an optimistix
       least-squares solver; `rtol`, `atol`, `max_steps`: its options. Gauss-Newton takes
       the full step: start it near the answer, or use `regularization > 0`.
-    - `cg_rtol`: the tolerance of the realization's CG solves (see the module docstring).
+    - `cg_rtol`: the tolerance of the realization's CG solves inside the solve (see the
+      module docstring).
 
     **Returns:** a `PoseIK`. A solve that does not converge within `max_steps` is reported in
     its `result` (not raised); the `handle_error` says how near the handles came.
@@ -147,8 +163,7 @@ def pose_ik(
             raise ValueError(f"solver must be one of {SOLVERS} or an optimistix solver")
         cls = optx.GaussNewton if solver == "gauss-newton" else optx.LevenbergMarquardt
         solver = cls(rtol=rtol, atol=atol)
-    if isinstance(getattr(blend.realization, "solver", None), Cholesky):
-        blend = eqx.tree_at(lambda b: b.realization.solver, blend, CG(rtol=cg_rtol))
+    blend = eqx.tree_at(lambda b: b.realization, blend, _quiet(blend.realization, cg_rtol))
     zero = jnp.zeros((), dtype=float)
     y0 = {"u": jnp.asarray(w0[1:]), "alpha": zero, "tau": jnp.zeros(2)}
     return _solve(
