@@ -1,9 +1,9 @@
 """Keyframe animation (`jaxinterp.Keyframes`): B-spline weights against SciPy, the Lagrange
 property of the piecewise spline, C2 continuity of the B-spline frames across knots, and
-gradients with respect to the key times against central differences."""
+gradients of the weights with respect to `t` and the key times against central differences (the
+frames' gradients with respect to the weights are in test_pose_blend.py)."""
 
 import jax
-import jax.numpy as jnp
 import meshes
 import numpy as np
 import pytest
@@ -103,21 +103,6 @@ def test_bspline_frames_c2_across_knots(bspline):
         assert np.max(np.abs(d1l - d1r)) < 2 * h * scale + 1e-6
     np.testing.assert_allclose(X[-2], P[0], atol=1e-9)
     np.testing.assert_allclose(X[-1], P[-1], atol=1e-9)
-
-
-def test_bspline_gradient_wrt_times(bspline):
-    """`jax.grad` of a frame functional with respect to the key times and `t`, against central
-    differences."""
-    P, times, F, _ = bspline
-    R = np.random.default_rng(0).normal(size=P.shape[1:])
-    loss = lambda times, t: jnp.sum(R * ji.Keyframes(P, times, F)(t))
-    g_times, g_t = jax.grad(loss, argnums=(0, 1))(jnp.asarray(times), 1.3)
-    h = 1e-5
-    D = np.array([0.0, 0.3, -0.5, 1.0, 0.2, -0.4])
-    fd = (loss(times + h * D, 1.3) - loss(times - h * D, 1.3)) / (2 * h)
-    np.testing.assert_allclose(np.asarray(g_times) @ D, fd, rtol=1e-6, atol=1e-9)
-    fd = (loss(times, 1.3 + h) - loss(times, 1.3 - h)) / (2 * h)
-    np.testing.assert_allclose(g_t, fd, rtol=1e-6, atol=1e-9)
 
 
 def test_chordal_knots(mesh):

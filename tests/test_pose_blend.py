@@ -37,6 +37,14 @@ def random_poses(seed: int, V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return np.stack(poses)
 
 
+def np_jacobians(P: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """The Jacobians `(P, F, 2, 2)` of every pose relative to the first (NumPy)."""
+    E = lambda X: np.stack([X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]], axis=-1)
+    J = np.stack([E(X) @ np.linalg.inv(E(P[0])) for X in P])
+    J[0] = np.eye(2)
+    return J
+
+
 @pytest.fixture(scope="module")
 def mesh():
     return meshes.grid(5)
@@ -44,11 +52,8 @@ def mesh():
 
 @jax.jit
 def _bounds(J, w, theta):
-    """Per face: log D, log K of J_w (log, linear) and the weighted sums of the poses'."""
-    out = {}
-    for blend in ("log", "linear", "sqrt"):
-        out[blend] = ji.blend_pose_jacobians(J, w, theta, blend)
-    return out
+    """The blended Jacobians `J_w` of the three blends."""
+    return {b: ji.blend_pose_jacobians(J, w, theta, b) for b in ("log", "linear", "sqrt")}
 
 
 def _log_KD(J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -64,8 +69,7 @@ def test_log_blend_bounds_every_face(mesh, seed, data):
     log K_w <= sum w_i log K_i; linear blending's area only grows (log det is concave)."""
     V, F = mesh
     P = random_poses(seed, V, F)
-    J = np.stack([np.asarray(ji.face_jacobians(P[0], X, F)) for X in P])
-    J[0] = np.eye(2)
+    J = np_jacobians(P, F)
     raw = data.draw(st.lists(st.floats(0.0, 1.0), min_size=N_POSES, max_size=N_POSES))
     w = np.asarray(raw) + 1e-3
     w /= w.sum()
@@ -96,10 +100,16 @@ def test_two_pose_kernel_is_the_paper_blend(mesh):
     theta = np.asarray(ji.pose_angles(J, np.zeros(2)))
     g = np.swapaxes(J[1], -1, -2) @ J[1]
     for t in (0.3, 0.8, -0.2, 1.1):
+        out, ref = _bounds(J, np.array([1 - t, t]), theta), _paper_metrics(g, t)
         for blend in ("log", "linear", "sqrt"):
-            Jw = np.asarray(ji.blend_pose_jacobians(J, np.array([1 - t, t]), theta, blend))
-            ref = np.asarray(ji.blend_metrics(g, t, blend))
-            np.testing.assert_allclose(np.swapaxes(Jw, -1, -2) @ Jw, ref, rtol=0, atol=1e-12)
+            Jw = np.asarray(out[blend])
+            got = np.swapaxes(Jw, -1, -2) @ Jw
+            np.testing.assert_allclose(got, np.asarray(ref[blend]), rtol=0, atol=1e-12)
+
+
+@jax.jit
+def _paper_metrics(g, t):
+    return {b: ji.blend_metrics(g, t, b) for b in ("log", "linear", "sqrt")}
 
 
 @pytest.fixture(scope="module")
@@ -144,11 +154,11 @@ def test_gradients_weights_and_poses(three):
 
 def test_frames_at_the_poses(three):
     """w = e_i gives pose i (rigidly placed by the generalized Centroid rule, so exactly pose i
-    up to the solver's precision), in one batched call."""
+    up to the solver's precision)."""
     P, F, pb = three
-    X = np.asarray(pb(np.eye(3)))
-    for i in range(3):
-        np.testing.assert_allclose(X[i], P[i], atol=1e-9 * meshes.bbox_diagonal(P[i]))
+    for i in range(3):  # single rows: the program of the gradient test's differences
+        X = np.asarray(pb(np.eye(3)[i]))
+        np.testing.assert_allclose(X, P[i], atol=1e-9 * meshes.bbox_diagonal(P[i]))
 
 
 def test_weight_errors(three):
