@@ -176,6 +176,13 @@ def _animate(args: argparse.Namespace) -> int:
         _check_exists(p, "keyframe")
     _prepare_out_dir(out, args.force or args.resume)
     _check_outputs([out / n for n in names], paths)
+    if animation and args.format == "mp4":
+        import shutil
+
+        if shutil.which("ffmpeg") is None:
+            raise InputError(
+                "ffmpeg not found on the PATH, needed for --format mp4; use --format gif"
+            )
 
     _jax()
     import jaxinterp as ji
