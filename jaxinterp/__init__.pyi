@@ -73,6 +73,19 @@ from ._fixed_point import Anderson as Anderson, FixedPointIteration as FixedPoin
 from ._interpolate import Frame as Frame, Interpolator as Interpolator, interpolate as interpolate
 from ._cache import use_compilation_cache as use_compilation_cache
 
+# beyond the paper: several poses (log-Euclidean blending), keyframe animation, pose-space IK
+from ._pose_kernel import (
+    blend_pose_jacobians as blend_pose_jacobians,
+    pose_angles as pose_angles,
+)
+from ._pose_blend import PoseBlend as PoseBlend, pose_distortion_error as pose_distortion_error
+from ._keyframes import (
+    Keyframes as Keyframes,
+    bspline_knots as bspline_knots,
+    bspline_weights as bspline_weights,
+)
+from ._pose_ik import PoseIK as PoseIK, pose_ik as pose_ik
+
 # plots
 from . import plot as plot
 
