@@ -25,6 +25,18 @@ a stationary point of Eq. (19), and `I - dG/dx = Delta_cor^-1 H` with `H` the (s
 Hessian of Eq. (19). `jax.grad` and `jax.jvp` solve `H mu = rhs` by conjugate gradients
 preconditioned with the frame's `Delta_cor` solve (`jaxinterp._implicit`), matrix-free (never a
 dense LU: DESIGN.md pitfall 4), instead of a backward pass through the iterations.
+
+Derivatives (AEAP): none. Eq. (21) vanishes exactly on the area-preserving embeddings
+(`det J_f = 1` on every face), and at such an `x` the local step returns `T_f = J_f(x)`, whose
+divergence is `Delta_cor x`: every area-preserving embedding is a fixed point. A disk mesh has
+`2V - 3` shape coordinates against `F = 2V - B - 2` area constraints, so (the soup having one)
+the fixed points form a manifold of dimension `B - 1` (at a converged AEAP frame `I - dG/dx`
+has `B - 1` eigenvalues at zero: 59 of them on a 202-face figure with B = 60). The frame is the
+member of that family the Anderson iteration reaches from the LSCM start, a piecewise-smooth
+function of the inputs at best, with no implicit derivative; fixing the free directions would
+select another frame than the forward computes. So `jax.grad`, `jax.jvp`, `jax.hessian` of an
+AEAP frame raise `ValueError` when traced, naming AEAP, rather than return a derivative that
+finite differences contradict.
 """
 
 from typing import Literal
@@ -111,6 +123,29 @@ def _rotation_about(X: Array, pin: Array) -> Array:
     return jnp.stack([-D[:, 1], D[:, 0]], axis=1)
 
 
+AEAP_NOT_DIFFERENTIABLE = (
+    "realize='aeap' (Local/Global AEAP) has no derivative: its energy (Eq. 21) vanishes on "
+    "every area-preserving embedding of the soup, and those form a family of dimension B - 1 "
+    "beyond the rigid motions (B: the number of boundary vertices) on which every point is a "
+    "fixed point of the iteration, so the frame is the member the iteration happens to reach "
+    "from its LSCM start, not a function of t, V0 and V1 with a derivative. Differentiate "
+    "through realize='arap' (an implicit derivative on its isolated fixed point) or 'lscm', "
+    "or pass AEAP inputs without a derivative (jax.lax.stop_gradient of t, V0 and V1)"
+)
+
+
+@eqx.filter_custom_jvp
+def _refuse_derivatives(X0: Array, args: "_Args", *, solve) -> tuple[Array, tuple[Array, Array]]:
+    """`solve(X0, args)`, whose derivative (forward or reverse mode, any order) raises
+    `ValueError(AEAP_NOT_DIFFERENTIABLE)` when it is traced (see the module docstring)."""
+    return solve(X0, args)
+
+
+@_refuse_derivatives.def_jvp
+def _refuse_derivatives_jvp(primals, tangents, *, solve):
+    raise ValueError(AEAP_NOT_DIFFERENTIABLE)
+
+
 class _Args(eqx.Module):
     P: Array
     cot: Array
@@ -143,9 +178,10 @@ class LocalGlobal(AbstractRealization):
       derivative (on the Hessian of Eq. 19, preconditioned with the frame's `Delta_cor` solve:
       see the module docstring). Each step costs one global-step solve, and their number grows
       with the square root of the forward iteration's slowness.
-    - `adjoint`: an `optimistix` adjoint replacing the default (`None`: the Hessian rule above
-      for ARAP, the unrolled iteration for AEAP), e.g. `optimistix.RecursiveCheckpointAdjoint()`
-      to differentiate ARAP's unrolled iterations (for checking; much more expensive), or
+    - `adjoint`: an `optimistix` adjoint replacing ARAP's default (`None`: the Hessian rule
+      above; AEAP takes none, having no derivative: see the module docstring), e.g.
+      `optimistix.RecursiveCheckpointAdjoint()` to differentiate ARAP's unrolled iterations
+      (for checking; much more expensive), or
       `optimistix.ImplicitAdjoint(lineax.GMRES(...))` for a Krylov solve on `I - dG/dx`.
     - `throw`: raise (through `equinox.error_if`) when the iteration does not converge.
 
@@ -167,6 +203,11 @@ class LocalGlobal(AbstractRealization):
     def __check_init__(self):
         if self.mode not in ("arap", "aeap"):
             raise ValueError(f"mode must be 'arap' or 'aeap', got {self.mode!r}")
+        if self.mode == "aeap" and self.adjoint is not None:
+            raise ValueError(
+                "adjoint: LocalGlobal(mode='aeap') has no derivative to compute (its fixed "
+                "points are not isolated: see jaxinterp._local_global), so it takes no adjoint"
+            )
 
     def fixed_point_solver(self) -> optx.AbstractFixedPointSolver:
         """The outer iteration: `Anderson` (accelerated) or plain `FixedPointIteration`."""
@@ -228,8 +269,12 @@ class LocalGlobal(AbstractRealization):
         return solve_pinned(args.L, args.conn.pins[:1], r, options=self.solver)[0]
 
     def _solve(self, X0: Array, args: _Args) -> tuple[Array, tuple[Array, Array]]:
-        if self.adjoint is not None or self.mode == "aeap":
-            return self._iterate(X0, args, self.adjoint or optx.RecursiveCheckpointAdjoint())
+        if self.mode == "aeap":
+            # Not differentiated: any derivative is refused (see `_refuse_derivatives`).
+            solve = lambda X0, args: self._iterate(X0, args, optx.ImplicitAdjoint())
+            return _refuse_derivatives(X0, args, solve=solve)
+        if self.adjoint is not None:
+            return self._iterate(X0, args, self.adjoint)
         problem = StationaryProblem(
             # Not differentiated: the implicit rule of `stationary_point` replaces it.
             solve=lambda X0, args: self._iterate(X0, args, optx.ImplicitAdjoint()),

@@ -11,7 +11,7 @@ Acceptance criteria checked here:
   libigl's ARAP (`ARAP_ENERGY_TYPE_ELEMENTS`, the same rest mesh, start and pinned vertex), up to
   the rigid motion our gauge fixing applies;
 - gradients through the fixed point (implicit adjoint) with respect to `t`, `V0` and `V1` agree
-  with central finite differences and with the unrolled iteration;
+  with central finite differences and with the unrolled iteration; AEAP refuses derivatives;
 - the paper's ordering (Fig. 7, 9, Sec. 7.1) on a Tutte embedding of woody and of the horse:
   mean |D_err| of log < sqrt < linear with LG-ARAP, and LG-ARAP < Baxter (square-root blending);
 - no frame has a flipped face (Baxter's flips are printed apart: they are the baseline's);
@@ -44,7 +44,7 @@ TIMES = (0.0, 0.5, 1.0)
 
 # The small mesh's realizations: tight enough for finite differences (and shared with the endpoint
 # checks so that one compiled program serves both). AEAP's fixed point is not isolated (see
-# `test_gradients`), so its gradient is that of the unrolled iteration (the library's default).
+# `test_aeap_refuses_derivatives`), so it has no gradient.
 SMALL_REALIZATIONS = {
     "arap": ji.LocalGlobal(mode="arap", rtol=1e-12, max_steps=2000),
     "aeap": ji.LocalGlobal(mode="aeap", rtol=1e-12, max_steps=2000),
@@ -269,30 +269,50 @@ def _grad(realize, W, t, V0, V1):
     return [np.asarray(x) for x in g], {k: np.asarray(v) for k, v in stats.items()}
 
 
-# Central differences against the derivative. AEAP's frame is one member of a family of fixed
-# points, reached by an Anderson iteration whose safeguard accepts or rejects steps: the frame is
-# only piecewise smooth in its inputs, and its differences carry ~1e-4 of that (9.7e-5 seen on
-# V0, moving with any change of rounding), so its bound is looser.
-FD_TOL = {"arap": 1e-4, "aeap": 5e-4, "baxter": 1e-4}
+# Central differences against the derivative (relative).
+FD_TOL = {"arap": 1e-4, "baxter": 1e-4}
 
 
-@pytest.mark.parametrize("mode", MODES)
+def test_aeap_refuses_derivatives():
+    """AEAP's energy (Eq. 21) vanishes on every area-preserving map, and a disk mesh has
+    `2V - 3 = F + B - 1` shape degrees of freedom against `F` area constraints, so its fixed
+    points form a family of dimension `B - 1`. On this mesh (B = 24) `I - dG/dX` at the converged
+    AEAP frame has exactly 23 singular values below 1e-12 (ARAP: none below 0.2): the frame has no
+    implicit derivative, and the unrolled one (formerly the default) disagreed with finite
+    differences by up to 31x (a Hessian) and 1e46 (a real pair). Every derivative is refused, at
+    trace time, with a message naming AEAP; the forward frame still works."""
+    V0, V1, F = pair("small-moderate")
+    realize = SMALL_REALIZATIONS["aeap"]
+    loss = lambda t, V0, V1: jnp.sum(ji.Interpolator(V0, V1, F, "log", realize)(t) ** 2)
+    args = (jnp.asarray(0.4), jnp.asarray(V0), jnp.asarray(V1))
+    X = jax.jacrev(lambda V: ji.Interpolator(V0, V, F, "log", realize)(0.4))
+    for name, derivative in (
+        ("grad t", lambda: jax.grad(loss)(*args)),
+        ("grad V0", lambda: jax.grad(loss, argnums=1)(*args)),
+        ("jvp V1", lambda: jax.jvp(lambda V: loss(args[0], args[1], V), (args[2],), (args[2],))),
+        ("jacfwd", lambda: jax.jacfwd(loss)(*args)),
+        ("hessian", lambda: jax.hessian(loss)(*args)),
+        ("jacrev of the frame", lambda: X(args[2])),
+    ):
+        with pytest.raises(ValueError, match=r"realize='aeap' \(Local/Global AEAP\) has no deriv"):
+            derivative()
+        print(f"{name}: refused")
+    with pytest.raises(ValueError, match="takes no adjoint"):
+        ji.LocalGlobal(mode="aeap", adjoint=optx.RecursiveCheckpointAdjoint())
+    # Without a derivative flowing into it, the frame is an ordinary input to the loss.
+    g = jax.grad(lambda t: loss(jax.lax.stop_gradient(t), args[1], args[2]) * t)(args[0])
+    assert np.isclose(float(g), float(loss(*args)), rtol=1e-12)
+
+
+@pytest.mark.parametrize("mode", ["arap", "baxter"])
 def test_gradients(mode):
     """Implicit-adjoint `jax.grad` against central differences and the unrolled iteration.
 
     A scalar loss `sum(W * frame)` (random `W`) at t = 0.4 on a 96-face disk under a moderate
     deformation; directional derivatives along random directions for `V0` and `V1`, the whole
     gradient against the unrolled one (`RecursiveCheckpointAdjoint`, plain iteration run to a
-    tighter tolerance than the implicit one's forward solve).
-
-    AEAP: its energy (Eq. 21) vanishes on every area-preserving map, and a disk mesh has
-    `2V - 3 = F + B - 1` shape degrees of freedom against `F` area constraints, so its fixed
-    points form a family of dimension `B - 1`. On this mesh (B = 24) `I - dG/dX` at the converged
-    AEAP frame has exactly 23 singular values below 1e-12 (ARAP: none below 0.2), so the implicit
-    adjoint is ill-posed and the library differentiates AEAP's unrolled (Anderson) iteration by
-    default; that is what is checked against finite differences. The frame depends on the
-    solver (Anderson and plain iteration reach different area-preserving frames), so AEAP is not
-    compared with the unrolled plain iteration.
+    tighter tolerance than the implicit one's forward solve). (AEAP has none:
+    `test_aeap_refuses_derivatives`.)
     """
     V0, V1, F = pair("small-moderate")
     rng = np.random.default_rng(11)
