@@ -622,15 +622,30 @@ def _host(edges, weights, pins, boundary, nxt, prv, b, *, n, lscm, options: Chol
     pb = np.broadcast_to(pins, batch + pins.shape[-1:]).reshape(-1, pins.shape[-1])
     b = np.broadcast_to(b, batch + b.shape[-2:])
     bb = b.reshape((-1,) + b.shape[-2:])
+    out = np.empty(bb.shape)
+    # Frames with no metric (all weights zero: the structure-only states that optimistix fills
+    # with zeros, e.g. the linearization it keeps before its first step) solve to zero, the
+    # pseudo-inverse's answer; frames with non-finite weights to NaN (the JAX side's residual
+    # check reports them). Neither is factored: either would stop a factorization made from
+    # scratch at a zero pivot, or fill a kept one with NaN.
+    no_metric = ~np.any(wb != 0, axis=1)
+    not_finite = ~np.all(np.isfinite(wb), axis=1)
+    live = np.flatnonzero(~(no_metric | not_finite))
+    out[no_metric] = 0.0
+    out[not_finite] = np.nan
+    if live.size == 0:
+        return out.reshape(b.shape)
+    if live.size < wb.shape[0]:
+        wb, pb, bb = wb[live], pb[live], bb[live]
     backend = _backend(options.backend)
     pattern = CACHE.pattern(edges, boundary, nxt, prv, n, lscm)
     entries = CACHE.acquire(pattern, backend, wb, pb, options)
-    out = np.empty(bb.shape)
     try:
 
         def solve(k: int) -> None:
             rhs = bb[k].reshape(-1) if lscm else bb[k]
-            out[k] = entries[k].factor.solve(np.ascontiguousarray(rhs)).reshape(bb[k].shape)
+            x = entries[k].factor.solve(np.ascontiguousarray(rhs))
+            out[live[k]] = x.reshape(bb[k].shape)
 
         _map(solve, list(range(len(entries))), entries[0].factor.releases_gil, pattern)
     finally:

@@ -299,9 +299,31 @@ def test_tiny_caches_still_solve_correctly(blob, rng):
 
 
 def test_a_singular_matrix_is_refused(blob, rng):
-    # all weights zero: the unpinned rows are empty, a zero pivot
+    # the weights of every edge at one unpinned vertex zero: an empty row, a zero pivot
     interp, (L, _) = blob
     conn = interp.conn
     b = rng.standard_normal((conn.n_vertices, 2))
+    edges = np.asarray(L.edges)
+    v = next(i for i in range(conn.n_vertices) if i not in np.asarray(conn.pins))
+    weights = np.where(np.any(edges == v, axis=1), 0.0, np.asarray(L.weights))
+    hs.CACHE.clear(symbolic=True)
     with pytest.raises(ValueError, match="Matrix is not positive definite"):
-        _host(L, conn, False, b, weights=np.zeros(L.weights.shape))
+        _host(L, conn, False, b, weights=weights)
+
+
+@pytest.mark.parametrize("lscm", [True, False], ids=["lscm-2v", "laplacian"])
+def test_structure_only_and_non_finite_inputs_do_not_factor(blob, lscm, rng):
+    # All weights zero (no metric: what optimistix's zero-filled states hold) solve to zero, not
+    # a factorization error; non-finite weights to NaN; the other frames of a batch as usual.
+    interp, (L, _) = blob
+    conn = interp.conn
+    b = rng.standard_normal((3, conn.n_vertices, 2))
+    w = np.asarray(L.weights)
+    weights = np.stack([np.zeros_like(w), w, np.where(np.arange(w.size) == 3, np.nan, w)])
+    hs.CACHE.clear(symbolic=True)
+    x = _host(L, conn, lscm, b, weights=weights)
+    ref, _ = _reference(L, conn, lscm, b[1])
+    assert np.all(x[0] == 0)
+    assert np.max(np.abs(x[1] - ref)) <= 1e-10 * np.max(np.abs(ref))
+    assert np.all(np.isnan(x[2]))
+    assert np.all(_host(L, conn, lscm, b[0], weights=np.zeros_like(w)) == 0)

@@ -1,0 +1,145 @@
+"""Forward vs gradient along an optimization trajectory (LG-ARAP's implicit derivative).
+
+    .venv/bin/python benchmarks/bench_trajectory.py [--pair horse] [--steps 20] [--lr 5e-4]
+        [--t 0.5] [--json out.json]
+
+The target pose of a coarse real pair (`shared/data/pairs/coarse/NAME_{rest,deformed}.obj`, ~1.5k
+faces) is optimized with Adam (hand-written: `lr`, betas 0.9 / 0.999) so that the frame at `t`
+through log blending + `ji.LocalGlobal()` (default options, default solver) matches a goal: the
+frame at `t` of the same pair with the target stretched by 1.15 / 0.87 about its centroid. The
+unknown is an offset `delta` `(V, 2)` of the target, starting at 0, `lr` relative to the
+bounding-box diagonal. The iterates move the target away from the pair it started from, so the
+forward Local/Global iteration and the adjoint CG both have other work at every iterate.
+
+At every iterate `k` the jitted loss (forward: the frame and its statistics) and the jitted
+`jax.value_and_grad` of the loss (forward + adjoint) are timed once each, the host factor cache
+(`jaxinterp._host_solve.CACHE`) cleared before each call so the gradient does not reuse the
+forward's factorization; the gradient's value drives Adam. Printed per iterate: the forward's
+Local/Global iteration count, its time, the gradient's time and their ratio (gradient /
+forward, the goal being at most 2); at the end the median and the largest ratio. Compile times
+(the first call of each) are reported apart.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import statistics
+import sys
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+try:
+    import jaxinterp as ji
+except ImportError:  # run from a checkout without installing
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+    import jaxinterp as ji
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from _timing import block, environment, print_table, write_json  # noqa: E402
+
+from jaxinterp._host_solve import CACHE  # noqa: E402
+
+DATA = pathlib.Path(__file__).resolve().parents[2] / "shared" / "data" / "pairs" / "coarse"
+
+
+def load_pair(name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    rest = ji.load_mesh(DATA / f"{name}_rest.obj")
+    target = ji.load_mesh(DATA / f"{name}_deformed.obj")
+    return np.asarray(rest.vertices), np.asarray(target.vertices), np.asarray(rest.faces)
+
+
+def timed(fn, *args) -> tuple[float, object]:
+    CACHE.clear()
+    start = time.perf_counter()
+    out = block(fn(*args))
+    return time.perf_counter() - start, out
+
+
+def run(name: str, steps: int, lr: float, t: float) -> dict:
+    V0, V1, F = load_pair(name)
+    diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
+    c = V1.mean(0)
+    V_goal = c + (V1 - c) * np.array([1.15, 0.87])
+    goal = ji.Interpolator(V0, V_goal, F, "log", "arap")(t)
+
+    def loss(delta):
+        frame = ji.Interpolator(V0, V1 + delta, F, "log", "arap").solve(t)
+        return jnp.sum((frame.vertices - goal) ** 2), frame.stats
+
+    forward = jax.jit(loss)
+    gradient = jax.jit(jax.value_and_grad(loss, has_aux=True))
+    delta = jnp.zeros_like(jnp.asarray(V1))
+    compile_fwd, _ = timed(forward, delta)
+    compile_grad, _ = timed(gradient, delta)
+    m = jnp.zeros_like(delta)
+    v = jnp.zeros_like(delta)
+    rows = []
+    for k in range(steps):
+        t_fwd, (value, stats) = timed(forward, delta)
+        t_grad, ((value_g, stats_g), g) = timed(gradient, delta)
+        rows.append(
+            {
+                "step": k,
+                "loss": float(value),
+                "iters": int(stats["iterations"]),
+                "fwd_ms": 1e3 * t_fwd,
+                "grad_ms": 1e3 * t_grad,
+                "ratio": t_grad / t_fwd,
+                "adjoint_steps": int(stats_g.get("adjoint_steps", -1)),
+            }
+        )
+        print(
+            f"step {k:2d} loss {float(value):.4e} iters {rows[-1]['iters']:4d} "
+            f"fwd {1e3 * t_fwd:8.1f} ms grad {1e3 * t_grad:8.1f} ms ratio {t_grad / t_fwd:5.2f} "
+            f"adjoint steps {rows[-1]['adjoint_steps']}",
+            flush=True,
+        )
+        m = 0.9 * m + 0.1 * g
+        v = 0.999 * v + 0.001 * g**2
+        m_hat = m / (1 - 0.9 ** (k + 1))
+        v_hat = v / (1 - 0.999 ** (k + 1))
+        delta = delta - lr * diag * m_hat / (jnp.sqrt(v_hat) + 1e-12)
+    ratios = [r["ratio"] for r in rows]
+    summary = {
+        "pair": name,
+        "faces": int(F.shape[0]),
+        "t": t,
+        "lr": lr,
+        "compile_forward_s": compile_fwd,
+        "compile_gradient_s": compile_grad,
+        "median_ratio": statistics.median(ratios),
+        "max_ratio": max(ratios),
+        "total_forward_s": sum(r["fwd_ms"] for r in rows) / 1e3,
+        "total_gradient_s": sum(r["grad_ms"] for r in rows) / 1e3,
+        "goal_ratio_le_2": max(ratios) <= 2.0,
+    }
+    print_table(rows, ["step", "loss", "iters", "fwd_ms", "grad_ms", "ratio", "adjoint_steps"])
+    print(summary)
+    return {"rows": rows, "summary": summary}
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--pair", default="horse")
+    parser.add_argument("--steps", type=int, default=20)
+    parser.add_argument("--lr", type=float, default=5e-4)
+    parser.add_argument("--t", type=float, default=0.5)
+    parser.add_argument("--json", type=pathlib.Path)
+    args = parser.parse_args(argv)
+    if not DATA.exists():
+        print(f"skipped: the real pairs are not at {DATA}")
+        return
+    result = run(args.pair, args.steps, args.lr, args.t)
+    if args.json:
+        write_json(args.json, {"environment": environment(), **result})
+
+
+if __name__ == "__main__":
+    main()
