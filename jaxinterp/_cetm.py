@@ -23,11 +23,13 @@ holds (with an allowance of a few ulps of the energy's magnitude, which is what 
 optimum). It stops when the largest interior angle
 defect is below `atol` (radians).
 
-**Gradients.** The loop runs on `stop_gradient` inputs. Its result `u*` is then passed through
-one more Newton step whose residual carries the derivatives, `u = u* - H^{-1} g(u*, l)` with `H`
-held fixed: at the optimum `g(u*, l) = 0`, so the value is `u*` (refined), and the derivative is
-the implicit function theorem's `du/dl = -H^{-1} dg/dl`, one CG solve in the backward pass
-(`jax.lax.custom_linear_solve`). It works for `jax.grad`, `jax.jvp` and `vmap`.
+**Gradients.** The loop runs on `stop_gradient` inputs; its result `u*` is refined by one more
+exact Newton step, `u = u* - H^{-1} g(u*, l)`. The derivative is the implicit function theorem's
+`du = -H(u, l)^{-1} (dg/dl) dl` (`g(u(l), l) = 0`), a `custom_jvp` whose rule is written with
+`u` (this function again), `H(u, l)` and `g(u, l)`, all differentiable: so the rule's own
+derivative is the second derivative of `u(l)`, with the terms of `H`'s dependence on `u` and `l`
+(which a Newton step with `u*` and `H` held fixed drops: its Hessian was 0.9% off). One linear
+solve (`jax.lax.custom_linear_solve`) per tangent; `jax.grad`, `jax.jvp`, `jax.hessian`, `vmap`.
 
 **Layout.** With flat, compatible lengths `l~` an isometric embedding exists (an immersion of the
 disk, or of the mesh with holes); it is exactly the minimizer of the LSCM energy with the cotan
@@ -215,6 +217,39 @@ def newton(
     }
 
 
+@eqx.filter_custom_jvp
+def _flat_scale_factors(ell, conn, *, newton_options, solver):
+    """`u(ell)`: Newton's minimizer refined by one exact Newton step, `u* - H^{-1} g(u*)`, with
+    `(u, stats)`; differentiated by the implicit function theorem (`_flat_scale_factors_jvp`)."""
+    ell = jax.lax.stop_gradient(ell)
+    u_star, stats = newton(ell, conn, **newton_options)
+    du, st = solve_pinned(
+        _hessian(u_star, ell, conn), conn.boundary, cetm_gradient(u_star, ell, conn), options=solver
+    )
+    return u_star - du, dict(stats, cg_steps=stats["newton_solver_steps"] + st.steps)
+
+
+@_flat_scale_factors.def_jvp
+def _flat_scale_factors_jvp(primals, tangents, *, newton_options, solver):
+    r"""`du = -H(u, ell)^{-1} (dg/d ell) d ell` at the solution `u = u(ell)` (`g(u(ell), ell) = 0`).
+
+    Every piece is itself differentiable: `u` is this function again (so its derivative is this
+    rule again), and the Hessian `H(u, ell)` and `dg/d ell` depend on both, so the derivative of
+    the rule is the second derivative of `u(ell)`, Hessian terms included
+    (`-H^{-1} (g_ll[dl, dl] + 2 g_ul[du, dl] + g_uu[du, du] + g_l d^2 l)`)."""
+    ell, conn = primals
+    t_ell, _ = tangents
+    u, stats = _flat_scale_factors(ell, conn, newton_options=newton_options, solver=solver)
+    if t_ell is None:
+        t_ell = jnp.zeros_like(ell)
+    H = _hessian(u, ell, conn)
+    # The tangent of `-H^{-1} g(u, e)` in `e` alone: the solve's tangent is linear in `d ell`
+    # (its run-time checks look at the primal solve only, whose right-hand side is ~0).
+    step = lambda e: -solve_pinned(H, conn.boundary, cetm_gradient(u, e, conn), options=solver)[0]
+    _, du = jax.jvp(step, (ell,), (t_ell,))
+    return (u, stats), (du, jax.tree.map(lambda _: None, stats))
+
+
 def cetm_scale_factors(
     ell: Float[Array, " E"],
     conn: Connectivity,
@@ -226,13 +261,12 @@ def cetm_scale_factors(
     throw: bool = True,
 ) -> tuple[Float[Array, " V"], dict[str, Array]]:
     """The flattening scale factors `u` (`u = 0` on the boundary) of the edge lengths `ell`, with
-    implicit-function-theorem derivatives (module docstring). Returns `(u, stats)`."""
-    u_star, stats = newton(ell, conn, atol=atol, max_steps=max_steps, newton_solver=newton_solver)
-    u_star = jax.lax.stop_gradient(u_star)
-    H = _hessian(u_star, jax.lax.stop_gradient(ell), conn)
-    g = cetm_gradient(u_star, ell, conn)  # ~0, carries d/dl
-    du, st = solve_pinned(H, conn.boundary, g, options=angle_options(solver))
-    u = u_star - du
+    implicit-function-theorem derivatives of every order (module docstring). Returns
+    `(u, stats)`."""
+    newton_options = dict(atol=atol, max_steps=max_steps, newton_solver=newton_solver)
+    u, stats = _flat_scale_factors(
+        ell, conn, newton_options=newton_options, solver=angle_options(solver)
+    )
     if throw:
         u = eqx.error_if(
             u,
@@ -240,7 +274,6 @@ def cetm_scale_factors(
             "CETM: Newton's method did not flatten the metric (largest angle defect above atol "
             "within max_steps, or the line search failed); raise max_steps or loosen atol",
         )
-    stats = dict(stats, cg_steps=stats["newton_solver_steps"] + st.steps)
     return u, stats
 
 

@@ -46,6 +46,9 @@ class StationaryProblem(eqx.Module):
       coordinates (the orbit directions the fixed coordinates leave). CG runs orthogonally to
       it: its right-hand side is orthogonal in exact arithmetic, but a preconditioner mixes in
       null components, along which rounding makes CG blow up.
+    - `tolerance(x, args)`: optional, the relative residual CG stops at, given the forward's
+      result (replacing `rtol`): a derivative cannot be more accurate than the stationary point
+      it is taken at, and CG asked for more stagnates there until `max_steps`.
     """
 
     solve: Callable[[Array, Any], tuple[Array, Any]] = eqx.field(static=True)
@@ -54,6 +57,7 @@ class StationaryProblem(eqx.Module):
     precondition: Callable[[Array, Any], Array] = eqx.field(static=True)
     free: Callable[[Any], Array] = eqx.field(static=True)
     null_space: Callable[[Array, Any], Array] = eqx.field(static=True)
+    tolerance: Callable[[Array, Any], Array] | None = eqx.field(static=True, default=None)
     rtol: float = eqx.field(static=True, default=1e-9)
     max_steps: int = eqx.field(static=True, default=5000)
     throw: bool = eqx.field(static=True, default=True)
@@ -97,17 +101,24 @@ def _stationary_point_jvp(primals, tangents, *, problem: StationaryProblem):
     else:
         project = lambda v: v
 
+    rtol = problem.rtol if problem.tolerance is None else problem.tolerance(x, args)
+    rtol = jax.lax.stop_gradient(rtol)
+
     def solve(matvec, rhs):
-        options = CG(rtol=problem.rtol, max_steps=problem.max_steps)
+        options = CG(max_steps=problem.max_steps)
         precondition = lambda r: project(free * problem.precondition(r, args) + (1 - free) * r)
-        mu, stats = pcg(matvec, project(rhs), jnp.zeros_like(rhs), precondition, options)
+        mu, stats = pcg(matvec, project(rhs), jnp.zeros_like(rhs), precondition, options, rtol)
+        # At the step cap, only a residual within the tolerance itself counts (`pcg` allows 10x
+        # for the drift of its recursive residual, meant for a solve that stopped on its own).
+        converged = stats.converged & ((stats.steps < problem.max_steps) | (stats.residual <= rtol))
         if problem.throw:
             mu = eqx.error_if(
                 mu,
-                ~stats.converged,
+                ~converged,
                 f"the implicit derivative's conjugate gradients (on the energy's Hessian) did "
-                f"not converge within adjoint_max_steps={problem.max_steps} "
-                f"(adjoint_rtol={problem.rtol}): the frame may not be a strict local minimum",
+                f"not reach their tolerance (the frame's adjoint_rtol statistic) within "
+                f"adjoint_max_steps={problem.max_steps}: the frame may not be a strict local "
+                f"minimum; raise adjoint_max_steps or LocalGlobal's adjoint_rtol",
             )
         return mu
 

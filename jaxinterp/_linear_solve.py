@@ -58,12 +58,14 @@ def pcg(
     x0: Array,
     precondition: Callable[[Array], Array],
     options: CG,
+    rtol: Array | None = None,
 ) -> tuple[Array, SolveStats]:
     """Preconditioned CG from `x0` for a symmetric positive (semi-)definite `matvec` (and `b` in
-    its range), `precondition` an SPD approximation of its inverse. Not differentiable
-    (`cg_solve` and `jaxinterp._implicit` wrap it in `jax.lax.custom_linear_solve`)."""
+    its range), `precondition` an SPD approximation of its inverse; `rtol` (an array: computed
+    at run time) replaces `options.rtol`. Not differentiable (`cg_solve` and
+    `jaxinterp._implicit` wrap it in `jax.lax.custom_linear_solve`)."""
     b_norm = jnp.sqrt(_vdot(b, b))
-    tol = options.rtol * b_norm + options.atol
+    tol = (options.rtol if rtol is None else rtol) * b_norm + options.atol
     r0 = b - matvec(x0)
     z0 = precondition(r0)
     rz0 = _vdot(r0, z0)

@@ -177,7 +177,11 @@ class LocalGlobal(AbstractRealization):
     - `adjoint_rtol`, `adjoint_max_steps`: the conjugate gradients of ARAP's implicit
       derivative (on the Hessian of Eq. 19, preconditioned with the frame's `Delta_cor` solve:
       see the module docstring). Each step costs one global-step solve, and their number grows
-      with the square root of the forward iteration's slowness.
+      with the square root of the forward iteration's slowness. CG stops at the relative
+      residual `max(adjoint_rtol, 10 eps)`, `eps` the relative stationarity residual the frame
+      reached (`adjoint_tolerance`; the frame's `"adjoint_rtol"` statistic): a derivative is no
+      more accurate than its fixed point. Not reaching it within `adjoint_max_steps` raises
+      (when `throw`).
     - `adjoint`: an `optimistix` adjoint replacing ARAP's default (`None`: the Hessian rule
       above; AEAP takes none, having no derivative: see the module docstring), e.g.
       `optimistix.RecursiveCheckpointAdjoint()` to differentiate ARAP's unrolled iterations
@@ -186,7 +190,8 @@ class LocalGlobal(AbstractRealization):
     - `throw`: raise (through `equinox.error_if`) when the iteration does not converge.
 
     Frame statistics: `"iterations"`, `"energy"` (Eq. 19 or 21 at the result),
-    `"initial_energy"` (at the LSCM start), `"converged"`, `"lscm_cg_steps"`.
+    `"initial_energy"` (at the LSCM start), `"converged"`, `"lscm_cg_steps"`, and for ARAP
+    `"adjoint_rtol"` (the tolerance a derivative's CG will use).
     """
 
     mode: Literal["arap", "aeap"] = eqx.field(static=True, default="arap")
@@ -264,6 +269,18 @@ class LocalGlobal(AbstractRealization):
         """`Delta_cor X - b(T(X))`, half the gradient of Eq. (19)."""
         return args.L.mv(X) - self._rhs(X, args)
 
+    def adjoint_tolerance(self, X: Array, args: _Args) -> Array:
+        """The relative residual the implicit derivative's CG stops at:
+        `max(adjoint_rtol, 10 eps)`, `eps = ||r(X)|| / ||Delta_cor X||` the relative residual of
+        the frame's own stationarity (`r` = `residual`, the pinned vertex left out): the
+        derivative is that of a point only `eps`-stationary, and CG asked for less than about
+        `eps` stagnates until `adjoint_max_steps`."""
+        free = jnp.ones_like(X).at[args.conn.pins[0]].set(0.0)
+        r = jnp.linalg.norm(free * self.residual(X, args))
+        scale = jnp.linalg.norm(free * args.L.mv(X))
+        eps = r / jnp.where(scale > 0, scale, 1.0)
+        return jnp.maximum(self.adjoint_rtol, 10 * jnp.where(jnp.isfinite(eps), eps, 0.0))
+
     def _precondition(self, r: Array, args: _Args) -> Array:
         """`Delta_cor^-1 r` with the pinned vertex held at 0 (the global step's solve)."""
         return solve_pinned(args.L, args.conn.pins[:1], r, options=self.solver)[0]
@@ -283,6 +300,7 @@ class LocalGlobal(AbstractRealization):
             precondition=self._precondition,
             free=lambda args: jnp.ones_like(args.ref).at[args.conn.pins[0]].set(0.0),
             null_space=lambda X, args: _rotation_about(X, args.conn.pins[0])[None],
+            tolerance=self.adjoint_tolerance,
             rtol=self.adjoint_rtol,
             max_steps=self.adjoint_max_steps,
             throw=self.throw,
@@ -302,6 +320,9 @@ class LocalGlobal(AbstractRealization):
             )
         energy = local_global_energy(X, args.P, args.conn.F, self.mode)
         initial_energy = local_global_energy(X0, args.P, args.conn.F, self.mode)
+        if self.mode == "arap":
+            X_ = jax.lax.stop_gradient(X)
+            stats["adjoint_rtol"] = self.adjoint_tolerance(X_, jax.lax.stop_gradient(args))
         return X, {
             **stats,
             "iterations": steps,
