@@ -1,0 +1,180 @@
+"""The derivative matrix: every realization x blend x {t, V0, V1} x {grad, jvp, hessian in t}.
+
+Each cell is a scalar loss `L(t, V0, V1) = sum(W * frame)` (random `W`) at `t = 0.4` on a small
+disk under a moderate smooth deformation, its derivatives by `jax.grad` (reverse), `jax.jvp`
+(forward; along `dV0`, `dV1` random directions) and `jax.hessian` in `t`, against central
+differences. One jitted program per cell computes all of them: the loss vmapped over the 12
+perturbed inputs of the differences, one `grad`, one `jvp` vmapped over the three directions and
+over the `t` direction at `t +- h, t +- 2h` (whose differences check the Hessian), and the
+Hessian.
+
+Tolerances are derived, not chosen. A central difference with step `h` errs by its truncation
+`~ h^2 f'''/6`, estimated from the difference at `2h` (Richardson: `|D(2h) - D(h)| / 3`), plus
+the forward's own error amplified by `1/h`: `delta |L| / h`, `delta` the relative accuracy of the
+realization's frames (`FORWARD_REL`, from its solver's tolerance: direct solves ~1e-13, CETM's
+Newton to angle defects of 1e-10, Local/Global to steps of 1e-12 of the frame's size with its
+slow modes). A cell passes when `|AD - D(h)| <= 10 (truncation + delta |L| / h) + 1e-12 |D(h)|`.
+The error table (relative errors `|AD - D(h)| / |D(h)|`) is printed; AEAP's row says "refused":
+its derivatives raise (`test_local_global.py::test_aeap_refuses_derivatives` explains why).
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import meshes as M
+import numpy as np
+import pytest
+
+import jaxinterp as ji
+
+BLENDS = ("log", "linear", "sqrt")
+REALIZATIONS = ("lscm", "arap", "aeap", "baxter", "bff", "cetm")
+T = 0.4
+H_T = 1e-3  # the step in t
+H_V = 1e-4  # the step in V0 and V1, times the bounding-box diagonal
+FORWARD_REL = {"lscm": 1e-13, "baxter": 1e-13, "bff": 1e-13, "cetm": 1e-11, "arap": 1e-10}
+OPTIONS = {"arap": lambda: ji.LocalGlobal(rtol=1e-12, max_steps=2000)}
+COLUMNS = ("grad t", "grad V0", "grad V1", "jvp t", "jvp V0", "jvp V1", "hess t")
+TABLE: dict[tuple[str, str, str], dict[str, str]] = {}
+
+
+@functools.cache
+def small_pair() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    V, F = M.disk(3)
+    return V, M.smooth_deformation(V, F, strength=0.5, angle=0.6, shift=(0.2, 0.1)), F
+
+
+def _realize(name: str):
+    return OPTIONS[name]() if name in OPTIONS else name
+
+
+def _cell_program(realize, blend: str, F: np.ndarray, h_v: float):
+    def loss(t, V0, V1, W):
+        return jnp.sum(W * ji.Interpolator(V0, V1, F, blend, realize)(t))
+
+    @jax.jit
+    def cell(t, V0, V1, dV0, dV1, W):
+        k = jnp.asarray([1.0, -1.0, 2.0, -2.0])
+        zeros = jnp.zeros(4)
+        # the forward at the differences' 12 points (t, V0 and V1 moved by +-h, +-2h)
+        ts = jnp.concatenate([t + H_T * k, jnp.full(8, t)])
+        e0 = jnp.concatenate([zeros, h_v * k, zeros])
+        e1 = jnp.concatenate([zeros, zeros, h_v * k])
+        moved = (ts, V0 + e0[:, None, None] * dV0, V1 + e1[:, None, None] * dV1)
+        values = jax.vmap(loss, in_axes=(0, 0, 0, None))(*moved, W)
+        grads = jax.grad(loss, argnums=(0, 1, 2))(t, V0, V1, W)
+        # forward mode: along t, dV0 and dV1 at t, and along t at t +- h, t +- 2h (whose
+        # differences check the Hessian)
+        at = jnp.concatenate([jnp.full(3, t), t + H_T * k])
+        one_hot = jnp.asarray([1.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0])
+        d0 = jnp.zeros((7,) + dV0.shape).at[1].set(dV0)
+        d1 = jnp.zeros((7,) + dV1.shape).at[2].set(dV1)
+        tangent = lambda s, a, b, c: jax.jvp(lambda *x: loss(*x, W), (s, V0, V1), (a, b, c))[1]
+        jvps = jax.vmap(tangent)(at, one_hot, d0, d1)
+        hess = jax.hessian(loss)(t, V0, V1, W)
+        return values, grads, jvps, hess
+
+    return cell
+
+
+def _central(values: np.ndarray, i: int, h: float) -> tuple[float, float]:
+    """`(D(h), truncation estimate)` from the values at `+h, -h, +2h, -2h` starting at `i`."""
+    d1 = (values[i] - values[i + 1]) / (2 * h)
+    d2 = (values[i + 2] - values[i + 3]) / (4 * h)
+    return d1, abs(d2 - d1) / 3
+
+
+def _check_cell(V0, V1, F, realization: str, blend: str, mesh: str) -> dict[str, float]:
+    rng = np.random.default_rng(7)
+    W = rng.standard_normal(V0.shape)
+    dV0 = rng.uniform(-1, 1, V0.shape)
+    dV1 = rng.uniform(-1, 1, V0.shape)
+    h_v = H_V * M.bbox_diagonal(V0)
+    cell = _cell_program(_realize(realization), blend, F, h_v)
+    values, (g_t, g_0, g_1), jvps, hess = cell(T, V0, V1, dV0, dV1, W)
+    values, jvps = np.asarray(values), np.asarray(jvps)
+    delta = FORWARD_REL[realization]
+    scale = np.max(np.abs(values))
+    fd = {"t": _central(values, 0, H_T), "V0": _central(values, 4, h_v)}
+    fd["V1"] = _central(values, 8, h_v)
+    steps = {"t": H_T, "V0": h_v, "V1": h_v}
+    ad = {
+        "grad t": (float(g_t), "t"),
+        "grad V0": (float(np.sum(np.asarray(g_0) * dV0)), "V0"),
+        "grad V1": (float(np.sum(np.asarray(g_1) * dV1)), "V1"),
+        "jvp t": (float(jvps[0]), "t"),
+        "jvp V0": (float(jvps[1]), "V0"),
+        "jvp V1": (float(jvps[2]), "V1"),
+    }
+    errors, problems = {}, []
+    for name, (value, var) in ad.items():
+        d, trunc = fd[var]
+        tol = 10 * (trunc + delta * scale / steps[var]) + 1e-12 * abs(d)
+        errors[name] = abs(value - d) / abs(d)
+        if not abs(value - d) <= tol:
+            problems.append(f"{name}: {value:+.10e} vs FD {d:+.10e} (tolerance {tol:.1e})")
+    # the Hessian against central differences of the t derivative (forward mode)
+    d_h, trunc_h = _central(jvps, 3, H_T)
+    g_scale = np.max(np.abs(jvps[3:]))
+    tol = 10 * (trunc_h + delta * max(scale, g_scale) / H_T) + 1e-12 * abs(d_h)
+    errors["hess t"] = abs(float(hess) - d_h) / abs(d_h)
+    if not abs(float(hess) - d_h) <= tol:
+        problems.append(f"hess t: {float(hess):+.10e} vs FD {d_h:+.10e} (tolerance {tol:.1e})")
+    TABLE[mesh, realization, blend] = {k: f"{v:.1e}" for k, v in errors.items()}
+    print(f"{mesh} {realization:6s} {blend:6s} " + " ".join(f"{errors[c]:.1e}" for c in COLUMNS))
+    assert not problems, f"{mesh} {realization} {blend}: " + "; ".join(problems)
+    return errors
+
+
+def _check_refused(V0, V1, F, blend: str, mesh: str) -> None:
+    loss = lambda t, V0, V1: jnp.sum(ji.Interpolator(V0, V1, F, blend, "aeap")(t))
+    args = (jnp.asarray(T), jnp.asarray(V0), jnp.asarray(V1))
+    match = r"realize='aeap' \(Local/Global AEAP\) has no derivative"
+    for argnum in range(3):
+        with pytest.raises(ValueError, match=match):
+            jax.grad(loss, argnums=argnum)(*args)
+        with pytest.raises(ValueError, match=match):
+            tangents = [jnp.zeros_like(a) for a in args]
+            tangents[argnum] = jnp.ones_like(args[argnum])
+            jax.jvp(loss, args, tuple(tangents))
+    with pytest.raises(ValueError, match=match):
+        jax.hessian(loss)(*args)
+    TABLE[mesh, "aeap", blend] = dict.fromkeys(COLUMNS, "refused")
+    print(f"{mesh} aeap   {blend:6s} refused (ValueError naming AEAP) in every column")
+
+
+@pytest.mark.parametrize("blend", BLENDS)
+@pytest.mark.parametrize("realization", REALIZATIONS)
+def test_small_mesh_cell(realization, blend):
+    V0, V1, F = small_pair()
+    if realization == "aeap":
+        _check_refused(V0, V1, F, blend, "disk")
+    else:
+        _check_cell(V0, V1, F, realization, blend, "disk")
+
+
+REAL_CELLS = [("lscm", "log"), ("arap", "log"), ("cetm", "linear"), ("bff", "sqrt")]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("realization", "blend"), REAL_CELLS + [("aeap", "log")])
+def test_real_mesh_cell(realization, blend):
+    V0, V1, F = M.real("horse")
+    if realization == "aeap":
+        _check_refused(V0, V1, F, blend, "horse")
+    else:
+        _check_cell(V0, V1, F, realization, blend, "horse")
+
+
+def test_print_the_table():
+    """The error table of the cells run before this one (relative errors against central
+    differences; run with `-s` to see it)."""
+    if not TABLE:
+        pytest.skip("no cell ran before this test")
+    lines = ["mesh   realization blend  | " + " | ".join(f"{c:8s}" for c in COLUMNS)]
+    for (mesh, realization, blend), row in TABLE.items():
+        cells = " | ".join(f"{row[c]:8s}" for c in COLUMNS)
+        lines.append(f"{mesh:6s} {realization:11s} {blend:6s} | {cells}")
+    print("\n" + "\n".join(lines))
+    assert all(len(row) == len(COLUMNS) for row in TABLE.values())

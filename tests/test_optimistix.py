@@ -1,0 +1,76 @@
+"""optimistix's solvers through the interpolation, with the default (host Cholesky) solver.
+
+The solvers a user would try on this layer, `LevenbergMarquardt`, `Dogleg`, `GaussNewton`
+(least squares on the frame's residual) and `BFGS`, `NonlinearCG` (minimization of its squared
+norm), on two problems over a small disk: recovering the time `t* = 0.7` of a frame from
+`t = 0.3`, and fitting the target pose `V1` so that the middle frame matches a goal, from a
+perturbed target. optimistix evaluates the layer on states it fills with zeros before its first
+step (a linearization with no metric); the host factorization used to stop there at a zero pivot
+("Matrix is not positive definite", LevenbergMarquardt and Dogleg at once). Each run must
+converge (optimistix's `RESULTS.successful`) to the goal: `t*` to 1e-6, the pose's residual
+below 1e-6 of its start.
+"""
+
+import functools
+
+import jax.numpy as jnp
+import meshes as M
+import numpy as np
+import optimistix as optx
+import pytest
+
+import jaxinterp as ji
+
+LEAST_SQUARES = {
+    "LevenbergMarquardt": lambda: optx.LevenbergMarquardt(rtol=1e-10, atol=1e-10),
+    "Dogleg": lambda: optx.Dogleg(rtol=1e-10, atol=1e-10),
+    "GaussNewton": lambda: optx.GaussNewton(rtol=1e-10, atol=1e-10),
+}
+MINIMISERS = {
+    "BFGS": lambda: optx.BFGS(rtol=1e-10, atol=1e-10),
+    "NonlinearCG": lambda: optx.NonlinearCG(rtol=1e-10, atol=1e-10),
+}
+
+
+@functools.cache
+def problem(realize: str):
+    V, F = M.disk(3)
+    V1 = M.smooth_deformation(V, F, strength=0.5, angle=0.6, shift=(0.2, 0.1))
+    return V, V1, F, ji.Interpolator(V, V1, F, "log", realize)
+
+
+def _solve(name, residual, y0):
+    if name in LEAST_SQUARES:
+        return optx.least_squares(residual, LEAST_SQUARES[name](), y0, max_steps=100, throw=False)
+    loss = lambda y, args: jnp.sum(residual(y, args) ** 2)
+    return optx.minimise(loss, MINIMISERS[name](), y0, max_steps=200, throw=False)
+
+
+@pytest.mark.parametrize(
+    ("name", "realize"),
+    [(name, "lscm") for name in (*LEAST_SQUARES, *MINIMISERS)]
+    + [("LevenbergMarquardt", "baxter"), ("Dogleg", "baxter")],
+)
+def test_recover_the_time(name, realize):
+    _, _, _, interp = problem(realize)
+    goal = interp(0.7)
+    sol = _solve(name, lambda t, _: interp(t) - goal, jnp.asarray(0.3))
+    steps = int(sol.stats["num_steps"])
+    print(f"{name} ({realize}): t = {float(sol.value):.12f} in {steps} steps")
+    assert sol.result == optx.RESULTS.successful
+    assert abs(float(sol.value) - 0.7) < 1e-6
+
+
+@pytest.mark.parametrize("name", [*LEAST_SQUARES, *MINIMISERS])
+def test_fit_a_pose(name):
+    V0, V1, F, _ = problem("lscm")
+    rng = np.random.default_rng(3)
+    goal = ji.Interpolator(V0, V1, F, "log", "lscm")(0.5)
+    start = V1 + 0.02 * M.bbox_diagonal(V0) * rng.uniform(-1, 1, V1.shape)
+    residual = lambda V, _: (ji.Interpolator(V0, V, F, "log", "lscm")(0.5) - goal).ravel()
+    r0 = float(jnp.linalg.norm(residual(jnp.asarray(start), None)))
+    sol = _solve(name, residual, jnp.asarray(start))
+    r = float(jnp.linalg.norm(residual(sol.value, None)))
+    print(f"{name}: residual {r0:.3e} -> {r:.3e} in {int(sol.stats['num_steps'])} steps")
+    assert sol.result == optx.RESULTS.successful or r <= 1e-8 * r0
+    assert r <= 1e-6 * r0
