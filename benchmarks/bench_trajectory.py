@@ -16,8 +16,10 @@ At every iterate `k` the jitted loss (forward: the frame and its statistics) and
 (`jaxinterp._host_solve.CACHE`) cleared before each call so the gradient does not reuse the
 forward's factorization; the gradient's value drives Adam. Printed per iterate: the forward's
 Local/Global iteration count, its time, the gradient's time and their ratio (gradient /
-forward, the goal being at most 2); at the end the median and the largest ratio. Compile times
-(the first call of each) are reported apart.
+forward, the goal being at most 2), the same ratio of process CPU time (less sensitive to other
+processes on a shared machine), and the frame's `adjoint_rtol` statistic where the library has
+it; at the end the median and the largest ratios. Compile times (the first call of each) are
+reported apart.
 """
 
 from __future__ import annotations
@@ -55,11 +57,12 @@ def load_pair(name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.asarray(rest.vertices), np.asarray(target.vertices), np.asarray(rest.faces)
 
 
-def timed(fn, *args) -> tuple[float, object]:
+def timed(fn, *args) -> tuple[float, float, object]:
+    """`(wall seconds, process CPU seconds, result)` of one blocked call, factor cache cleared."""
     CACHE.clear()
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     out = block(fn(*args))
-    return time.perf_counter() - start, out
+    return time.perf_counter() - start, time.process_time() - cpu, out
 
 
 def run(name: str, steps: int, lr: float, t: float) -> dict:
@@ -76,14 +79,14 @@ def run(name: str, steps: int, lr: float, t: float) -> dict:
     forward = jax.jit(loss)
     gradient = jax.jit(jax.value_and_grad(loss, has_aux=True))
     delta = jnp.zeros_like(jnp.asarray(V1))
-    compile_fwd, _ = timed(forward, delta)
-    compile_grad, _ = timed(gradient, delta)
+    compile_fwd, _, _ = timed(forward, delta)
+    compile_grad, _, _ = timed(gradient, delta)
     m = jnp.zeros_like(delta)
     v = jnp.zeros_like(delta)
     rows = []
     for k in range(steps):
-        t_fwd, (value, stats) = timed(forward, delta)
-        t_grad, ((value_g, stats_g), g) = timed(gradient, delta)
+        t_fwd, c_fwd, (value, stats) = timed(forward, delta)
+        t_grad, c_grad, (_, g) = timed(gradient, delta)
         rows.append(
             {
                 "step": k,
@@ -92,13 +95,14 @@ def run(name: str, steps: int, lr: float, t: float) -> dict:
                 "fwd_ms": 1e3 * t_fwd,
                 "grad_ms": 1e3 * t_grad,
                 "ratio": t_grad / t_fwd,
-                "adjoint_steps": int(stats_g.get("adjoint_steps", -1)),
+                "cpu_ratio": c_grad / c_fwd,
+                "adjoint_rtol": float(stats.get("adjoint_rtol", float("nan"))),
             }
         )
         print(
             f"step {k:2d} loss {float(value):.4e} iters {rows[-1]['iters']:4d} "
             f"fwd {1e3 * t_fwd:8.1f} ms grad {1e3 * t_grad:8.1f} ms ratio {t_grad / t_fwd:5.2f} "
-            f"adjoint steps {rows[-1]['adjoint_steps']}",
+            f"(CPU time {c_grad / c_fwd:5.2f})",
             flush=True,
         )
         m = 0.9 * m + 0.1 * g
@@ -107,6 +111,7 @@ def run(name: str, steps: int, lr: float, t: float) -> dict:
         v_hat = v / (1 - 0.999 ** (k + 1))
         delta = delta - lr * diag * m_hat / (jnp.sqrt(v_hat) + 1e-12)
     ratios = [r["ratio"] for r in rows]
+    cpu_ratios = [r["cpu_ratio"] for r in rows]
     summary = {
         "pair": name,
         "faces": int(F.shape[0]),
@@ -116,11 +121,14 @@ def run(name: str, steps: int, lr: float, t: float) -> dict:
         "compile_gradient_s": compile_grad,
         "median_ratio": statistics.median(ratios),
         "max_ratio": max(ratios),
+        "median_cpu_ratio": statistics.median(cpu_ratios),
+        "max_cpu_ratio": max(cpu_ratios),
         "total_forward_s": sum(r["fwd_ms"] for r in rows) / 1e3,
         "total_gradient_s": sum(r["grad_ms"] for r in rows) / 1e3,
         "goal_ratio_le_2": max(ratios) <= 2.0,
     }
-    print_table(rows, ["step", "loss", "iters", "fwd_ms", "grad_ms", "ratio", "adjoint_steps"])
+    columns = ["step", "loss", "iters", "fwd_ms", "grad_ms", "ratio", "cpu_ratio", "adjoint_rtol"]
+    print_table(rows, columns)
     print(summary)
     return {"rows": rows, "summary": summary}
 
