@@ -17,6 +17,12 @@ square root of the iterations a Krylov method on `I - dG/dx` without the symmetr
 
 The rule is a `custom_jvp`, linear in the tangents and transposable (the solve goes through
 `jax.lax.custom_linear_solve` with `symmetric=True`), so it serves `jax.jvp` and `jax.grad`.
+It is written with `x*` from `stationary_point` itself and with `H`, `r` and `Pi` at `(x*,
+theta)`, all differentiable, so its own derivative is the second derivative of `x*(theta)`
+(`jax.hessian`, `jax.jacfwd` of a gradient), by the same rule, with no solve differentiated.
+
+CG stops at `tolerance(x*, args)` when the problem has one: the relative residual the forward
+reached bounds what the derivative can mean, and CG asked for more stagnates there.
 """
 
 from collections.abc import Callable
@@ -85,7 +91,8 @@ def stationary_point(x0: Array, args: PyTree, *, problem: StationaryProblem) -> 
 def _stationary_point_jvp(primals, tangents, *, problem: StationaryProblem):
     x0, args = primals
     _, t_args = tangents
-    x, aux = problem.solve(x0, args)
+    # `x` from this function again: under a second derivative, its tangent is this rule again.
+    x, aux = stationary_point(x0, args, problem=problem)
     t_args = _materialize(args, t_args)
     free = problem.free(args)
     _, d_residual = eqx.filter_jvp(lambda a: problem.residual(x, a), (args,), (t_args,))

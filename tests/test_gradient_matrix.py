@@ -3,10 +3,10 @@
 Each cell is a scalar loss `L(t, V0, V1) = sum(W * frame)` (random `W`) at `t = 0.4` on a small
 disk under a moderate smooth deformation, its derivatives by `jax.grad` (reverse), `jax.jvp`
 (forward; along `dV0`, `dV1` random directions) and `jax.hessian` in `t`, against central
-differences. One jitted program per cell computes all of them: the loss vmapped over the 12
-perturbed inputs of the differences, one `grad`, one `jvp` vmapped over the three directions and
-over the `t` direction at `t +- h, t +- 2h` (whose differences check the Hessian), and the
-Hessian.
+differences. One jitted program per cell computes all of them: one `jvp` vmapped over 15 points
+(the three directions at `t`; the `t` direction at `t +- h, t +- 2h`, whose differences check the
+Hessian; and the 8 moved inputs of the `V0` and `V1` differences, from its primal values), one
+`grad` and the Hessian.
 
 Tolerances are derived, not chosen. A central difference with step `h` errs by its truncation
 `~ h^2 f'''/6`, estimated from the difference at `2h` (Richardson: `|D(2h) - D(h)| / 3`), plus
@@ -55,23 +55,24 @@ def _cell_program(realize, blend: str, F: np.ndarray, h_v: float):
 
     @jax.jit
     def cell(t, V0, V1, dV0, dV1, W):
+        # One forward-mode program, vmapped over 15 points: at t along t, dV0 and dV1; along t
+        # at t +- h, t +- 2h (differences of the t derivative check the Hessian); and at V0 and
+        # V1 moved by +-h, +-2h along dV0 and dV1 (its primal values give their differences).
         k = jnp.asarray([1.0, -1.0, 2.0, -2.0])
-        zeros = jnp.zeros(4)
-        # the forward at the differences' 12 points (t, V0 and V1 moved by +-h, +-2h)
-        ts = jnp.concatenate([t + H_T * k, jnp.full(8, t)])
-        e0 = jnp.concatenate([zeros, h_v * k, zeros])
-        e1 = jnp.concatenate([zeros, zeros, h_v * k])
-        moved = (ts, V0 + e0[:, None, None] * dV0, V1 + e1[:, None, None] * dV1)
-        values = jax.vmap(loss, in_axes=(0, 0, 0, None))(*moved, W)
+        zeros, ones = jnp.zeros(4), jnp.ones(4)
+        ts = jnp.concatenate([jnp.full(3, t), t + H_T * k, jnp.full(8, t)])
+        e0 = jnp.concatenate([jnp.zeros(7), h_v * k, zeros])
+        e1 = jnp.concatenate([jnp.zeros(11), h_v * k])
+        a = jnp.concatenate([jnp.asarray([1.0, 0.0, 0.0]), ones, ones, ones])
+        b = jnp.zeros((15,)).at[1].set(1.0)
+        c = jnp.zeros((15,)).at[2].set(1.0)
+
+        def tangent(s, e0, e1, a, b, c):
+            x = (s, V0 + e0 * dV0, V1 + e1 * dV1)
+            return jax.jvp(lambda *x: loss(*x, W), x, (a, b * dV0, c * dV1))
+
+        values, jvps = jax.vmap(tangent)(ts, e0, e1, a, b, c)
         grads = jax.grad(loss, argnums=(0, 1, 2))(t, V0, V1, W)
-        # forward mode: along t, dV0 and dV1 at t, and along t at t +- h, t +- 2h (whose
-        # differences check the Hessian)
-        at = jnp.concatenate([jnp.full(3, t), t + H_T * k])
-        one_hot = jnp.asarray([1.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0])
-        d0 = jnp.zeros((7,) + dV0.shape).at[1].set(dV0)
-        d1 = jnp.zeros((7,) + dV1.shape).at[2].set(dV1)
-        tangent = lambda s, a, b, c: jax.jvp(lambda *x: loss(*x, W), (s, V0, V1), (a, b, c))[1]
-        jvps = jax.vmap(tangent)(at, one_hot, d0, d1)
         hess = jax.hessian(loss)(t, V0, V1, W)
         return values, grads, jvps, hess
 
@@ -96,8 +97,8 @@ def _check_cell(V0, V1, F, realization: str, blend: str, mesh: str) -> dict[str,
     values, jvps = np.asarray(values), np.asarray(jvps)
     delta = FORWARD_REL[realization]
     scale = np.max(np.abs(values))
-    fd = {"t": _central(values, 0, H_T), "V0": _central(values, 4, h_v)}
-    fd["V1"] = _central(values, 8, h_v)
+    fd = {"t": _central(values, 3, H_T), "V0": _central(values, 7, h_v)}
+    fd["V1"] = _central(values, 11, h_v)
     steps = {"t": H_T, "V0": h_v, "V1": h_v}
     ad = {
         "grad t": (float(g_t), "t"),
@@ -116,7 +117,7 @@ def _check_cell(V0, V1, F, realization: str, blend: str, mesh: str) -> dict[str,
             problems.append(f"{name}: {value:+.10e} vs FD {d:+.10e} (tolerance {tol:.1e})")
     # the Hessian against central differences of the t derivative (forward mode)
     d_h, trunc_h = _central(jvps, 3, H_T)
-    g_scale = np.max(np.abs(jvps[3:]))
+    g_scale = np.max(np.abs(jvps[3:7]))
     tol = 10 * (trunc_h + delta * max(scale, g_scale) / H_T) + 1e-12 * abs(d_h)
     errors["hess t"] = abs(float(hess) - d_h) / abs(d_h)
     if not abs(float(hess) - d_h) <= tol:
