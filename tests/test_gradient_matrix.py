@@ -14,11 +14,14 @@ the forward's own error amplified by `1/h`: `delta |L| / h`, `delta` the relativ
 realization's frames (`FORWARD_REL`, from its solver's tolerance: direct solves ~1e-13, CETM's
 Newton to angle defects of 1e-10, Local/Global to steps of 1e-12 of the frame's size with its
 slow modes). A cell passes when `|AD - D(h)| <= 10 (truncation + delta |L| / h) + 1e-12 |D(h)|`.
-The error table (relative errors `|AD - D(h)| / |D(h)|`) is printed; AEAP's row says "refused":
-its derivatives raise (`test_local_global.py::test_aeap_refuses_derivatives` explains why).
+The error table (relative errors `|AD - D(h)| / |D(h)|`) is printed (`-s`); AEAP's row says
+"refused": its derivatives raise (`test_local_global.py::test_aeap_refuses_derivatives` explains
+why). The default suite runs a subset (see `DEFAULT_CELLS`); `JAXINTERP_GRADIENT_MATRIX=full`
+runs every cell and the real mesh's.
 """
 
 import functools
+import os
 
 import jax
 import jax.numpy as jnp
@@ -145,8 +148,25 @@ def _check_refused(V0, V1, F, blend: str, mesh: str) -> None:
     print(f"{mesh} aeap   {blend:6s} refused (ValueError naming AEAP) in every column")
 
 
-@pytest.mark.parametrize("blend", BLENDS)
-@pytest.mark.parametrize("realization", REALIZATIONS)
+# Each cell compiles a program with a reverse pass, a forward pass and a Hessian of its
+# realization (about a CPU minute apiece), so the default suite runs the three derivative rules
+# (direct solves: LSCM; the implicit CG rule: LG-ARAP; CETM's implicit function) with log
+# blending, and AEAP's refusals; JAXINTERP_GRADIENT_MATRIX=full runs every cell and the real mesh.
+FULL = os.environ.get("JAXINTERP_GRADIENT_MATRIX") == "full"
+DEFAULT_CELLS = {("lscm", "log"), ("arap", "log"), ("cetm", "log")}
+
+
+def _cells():
+    for realization in REALIZATIONS:
+        for blend in BLENDS:
+            marks = ()
+            if not (FULL or realization == "aeap" or (realization, blend) in DEFAULT_CELLS):
+                reason = "a full-matrix cell: set JAXINTERP_GRADIENT_MATRIX=full to run it"
+                marks = (pytest.mark.skip(reason=reason),)
+            yield pytest.param(realization, blend, marks=marks, id=f"{realization}-{blend}")
+
+
+@pytest.mark.parametrize(("realization", "blend"), list(_cells()))
 def test_small_mesh_cell(realization, blend):
     V0, V1, F = small_pair()
     if realization == "aeap":
@@ -159,6 +179,7 @@ REAL_CELLS = [("lscm", "log"), ("arap", "log"), ("cetm", "linear"), ("bff", "sqr
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(not FULL, reason="the real mesh's cells: set JAXINTERP_GRADIENT_MATRIX=full")
 @pytest.mark.parametrize(("realization", "blend"), REAL_CELLS + [("aeap", "log")])
 def test_real_mesh_cell(realization, blend):
     V0, V1, F = M.real("horse")
