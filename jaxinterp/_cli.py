@@ -513,23 +513,9 @@ def _interpolate(args: argparse.Namespace) -> int:
     except ValueError as err:
         raise InputError(_one_line(err)) from None
 
-    # The frames already complete (--resume): recorded in the manifest with their content.
-    X = np.zeros((T,) + V0.shape, dtype=np.float64)
-    done: list[int] = []
-    created = not out.exists()
-    if out.is_dir():
-        _run_record.remove_temp_folders(out, manifest, inputs)
-        if args.force and not args.resume:
-            _run_record.remove_recorded(out, manifest, inputs)
-    if args.resume:
-        for i, name in enumerate(frame_names):
-            Vt = _complete_frame(out / name, V0.shape[0], F_file) if name in kept else None
-            if Vt is not None:
-                X[i] = Vt
-                done.append(i)
-    out.mkdir(parents=True, exist_ok=True)
-    record = _run_record.RunRecord(out, identity, previous=manifest, kept=kept)
-    record.start()
+    record, X, done, created = _start_run(
+        args, out, identity, manifest, kept, inputs, frame_names, V0.shape[0], F_file
+    )
     try:
         return _interpolate_into(
             args, record, interp, ts, X, done, V0, V1, F_file, F, frame_names, figures,
@@ -538,6 +524,33 @@ def _interpolate(args: argparse.Namespace) -> int:
     except BaseException:
         record.abandon(created)
         raise
+
+
+def _start_run(args, out, identity, manifest, kept, inputs, frame_names, n_vertices, F_file):
+    """Opens the run's record in `out` (`_run_record.RunRecord`) after removing the temporary
+    folders of recorded runs and, with `--force` (not `--resume`), the files they recorded.
+    Returns `(record, X, done, created)`: the frames `X` `(T, V, 2)` with the rows `done`
+    filled from the complete frames that `--resume` keeps (recorded with their content), and
+    whether `out` was created (for `record.abandon`)."""
+    import numpy as np
+
+    X = np.zeros((len(frame_names), n_vertices, 2), dtype=np.float64)
+    done = []
+    created = not out.exists()
+    if out.is_dir():
+        _run_record.remove_temp_folders(out, manifest, inputs)
+        if args.force and not args.resume:
+            _run_record.remove_recorded(out, manifest, inputs)
+    if args.resume:
+        for i, name in enumerate(frame_names):
+            Vt = _complete_frame(out / name, n_vertices, F_file) if name in kept else None
+            if Vt is not None:
+                X[i] = Vt
+                done.append(i)
+    out.mkdir(parents=True, exist_ok=True)
+    record = _run_record.RunRecord(out, identity, previous=manifest, kept=kept)
+    record.start()
+    return record, X, done, created
 
 
 def _interpolate_into(

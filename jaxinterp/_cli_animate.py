@@ -32,7 +32,6 @@ from ._cli import (
     _check_outputs,
     _check_resumable,
     _color_max,
-    _complete_frame,
     _frame_summary,
     _g,
     _jax,
@@ -45,6 +44,7 @@ from ._cli import (
     _prepare_out_dir,
     _run_interpolation,
     _save_figure,
+    _start_run,
 )
 
 SPLINES = ("bspline", "piecewise")
@@ -215,23 +215,9 @@ def _animate(args: argparse.Namespace) -> int:
     except ValueError as err:
         raise InputError(_one_line(err)) from None
 
-    # The frames already complete (--resume): recorded in the manifest with their content.
-    X = np.zeros((T,) + keys.shape[1:], dtype=np.float64)
-    done: list[int] = []
-    created = not out.exists()
-    if out.is_dir():
-        _run_record.remove_temp_folders(out, manifest, paths)
-        if args.force and not args.resume:
-            _run_record.remove_recorded(out, manifest, paths)
-    if args.resume:
-        for i, name in enumerate(frame_names):
-            Vt = _complete_frame(out / name, keys.shape[1], F_file) if name in kept else None
-            if Vt is not None:
-                X[i] = Vt
-                done.append(i)
-    out.mkdir(parents=True, exist_ok=True)
-    record = _run_record.RunRecord(out, identity, previous=manifest, kept=kept)
-    record.start()
+    record, X, done, created = _start_run(
+        args, out, identity, manifest, kept, paths, frame_names, keys.shape[1], F_file
+    )
     try:
         return _animate_into(
             args, record, kf, keys, F_file, F, ts, times, X, done, frame_names, figures,
