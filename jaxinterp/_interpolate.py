@@ -390,6 +390,8 @@ def _check_extrapolation(interp: Interpolator, t: np.ndarray) -> None:
     if _is_traced(interp.J, interp.V0, interp.V1):
         return
     ts = t.reshape(-1)
+    if np.all((ts >= 0) & (ts <= 1)):
+        return  # every range contains [0, 1]: no need to compute it (a compiled program)
     lo, hi = interp.t_range()
     outside = np.flatnonzero((ts <= lo) | (ts >= hi))
     if not outside.size:
