@@ -526,6 +526,29 @@ def _interpolate(args: argparse.Namespace) -> int:
         raise
 
 
+def _write_animation(record, name, X, F, K, D, V0, titles, args) -> None:
+    """The run's animation `name`, coloured as `--color` says (|D_err|, |K_err| on the run's
+    scale, `_color_max`; the checkerboard of `V0`; nothing), written and recorded."""
+    from . import _plot
+
+    values = {"D": D, "K": K}.get(args.color)
+    _plot.save_animation(
+        X, F, record.temp_path(name), values=values, fps=args.fps, titles=titles,
+        texture_from=V0 if args.color == "texture" else None,
+        label=f"|{args.color}_err|" if values is not None else None,
+        vmin=0.0, vmax=None if values is None else _color_max(values, args),
+        size=_animation_size(F.shape[0]),
+    )  # fmt: skip
+    record.commit([name])
+
+
+def _finish_run(record, report: dict[str, Any]) -> None:
+    """Writes and records report.json (strict JSON), then marks the run complete."""
+    _atomic_write_text(record.temp_path("report.json"), _run_record.strict_json(report))
+    record.commit(["report.json"])
+    record.finish()
+
+
 def _start_run(args, out, identity, manifest, kept, inputs, frame_names, n_vertices, F_file):
     """Opens the run's record in `out` (`_run_record.RunRecord`) after removing the temporary
     folders of recorded runs and, with `--force` (not `--resume`), the files they recorded.
@@ -634,21 +657,9 @@ def _interpolate_into(
         _write_figures(record, V0, V1, F, X, ts, K, D, mid, args)
         record.commit(figures)
     if animation:
-        from . import _plot
-
         titles = [f"t = {t:.3f}" for t in ts]
-        values = {"D": D, "K": K}.get(args.color)
-        _plot.save_animation(
-            X, F, record.temp_path(animation), values=values, fps=args.fps, titles=titles,
-            texture_from=V0 if args.color == "texture" else None,
-            label=f"|{args.color}_err|" if values is not None else None,
-            vmin=0.0, vmax=None if values is None else _color_max(values, args),
-            size=_animation_size(F.shape[0]),
-        )  # fmt: skip
-        record.commit([animation])
-    _atomic_write_text(record.temp_path("report.json"), _run_record.strict_json(report))
-    record.commit(["report.json"])
-    record.finish()
+        _write_animation(record, animation, X, F, K, D, V0, titles, args)
+    _finish_run(record, report)
 
     s = report["summary"]
     resumed = f", {len(done)} kept from the interrupted run" if args.resume else ""

@@ -26,12 +26,11 @@ from . import _run_record
 from ._cli import (
     BLENDS,
     InputError,
-    _animation_size,
-    _atomic_write_text,
     _check_exists,
     _check_outputs,
     _check_resumable,
     _color_max,
+    _finish_run,
     _frame_summary,
     _g,
     _jax,
@@ -45,6 +44,7 @@ from ._cli import (
     _run_interpolation,
     _save_figure,
     _start_run,
+    _write_animation,
 )
 
 SPLINES = ("bspline", "piecewise")
@@ -308,19 +308,9 @@ def _animate_into(
         _curves(tmp, keys, X, ts, times, F, title)
         record.commit(figures)
     if animation:
-        values = {"D": D, "K": K}.get(args.color)
-        _plot.save_animation(
-            X, F, record.temp_path(animation), values=values, fps=args.fps,
-            titles=[f"t = {t:.2f} s" for t in ts],
-            texture_from=keys[0] if args.color == "texture" else None,
-            label=f"|{args.color}_err|" if values is not None else None,
-            vmin=0.0, vmax=None if values is None else _color_max(values, args),
-            size=_animation_size(F.shape[0]),
-        )  # fmt: skip
-        record.commit([animation])
-    _atomic_write_text(record.temp_path("report.json"), _run_record.strict_json(report))
-    record.commit(["report.json"])
-    record.finish()
+        titles = [f"t = {t:.2f} s" for t in ts]
+        _write_animation(record, animation, X, F, K, D, keys[0], titles, args)
+    _finish_run(record, report)
     s = report["summary"]
     print(
         f"wrote {T} frame(s) of {F.shape[0]} faces through {len(args.keys)} keys to {record.out}"
