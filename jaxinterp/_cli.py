@@ -526,6 +526,26 @@ def _interpolate(args: argparse.Namespace) -> int:
         raise
 
 
+def _frame_writer(record, frame_names, X, F_file, what: str):
+    """The `on_batch` of `_solve_frames`: refuses a batch with non-finite frames (naming them)
+    before writing any of it, then writes each frame complete into the run's temporary folder,
+    keeps it in `X` and records the batch (`record.commit`: moved into place)."""
+    import numpy as np
+
+    import jaxinterp as ji
+
+    def write_batch(indices, frames, _stats):
+        bad = [i for i, Vt in zip(indices, frames, strict=True) if not np.all(np.isfinite(Vt))]
+        if bad:
+            raise InputError(f"the {what} produced non-finite vertices in frames {bad[:5]}")
+        for i, Vt in zip(indices, frames, strict=True):
+            ji.save_mesh(record.temp_path(frame_names[i]), Vt, F_file)
+            X[i] = Vt
+        record.commit([frame_names[i] for i in indices])
+
+    return write_batch
+
+
 def _write_animation(record, name, X, F, K, D, V0, titles, args) -> None:
     """The run's animation `name`, coloured as `--color` says (|D_err|, |K_err| on the run's
     scale, `_color_max`; the checkerboard of `V0`; nothing), written and recorded."""
@@ -583,23 +603,13 @@ def _interpolate_into(
     the run's temporary folder, recorded, then moved into place (`_run_record.RunRecord`)."""
     import numpy as np
 
-    import jaxinterp as ji
-
     source, target = pathlib.Path(args.source), pathlib.Path(args.target)
     out = record.out
     T = len(ts)
     kept = set(done)
     todo = [i for i in range(T) if i not in kept]
 
-    def write_batch(indices, frames, _stats):
-        bad = [i for i, Vt in zip(indices, frames, strict=True) if not np.all(np.isfinite(Vt))]
-        if bad:
-            raise InputError(f"the interpolation produced non-finite vertices in frames {bad[:5]}")
-        for i, Vt in zip(indices, frames, strict=True):
-            ji.save_mesh(record.temp_path(frame_names[i]), Vt, F_file)
-            X[i] = Vt
-        record.commit([frame_names[i] for i in indices])
-
+    write_batch = _frame_writer(record, frame_names, X, F_file, "interpolation")
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     t_start = time.perf_counter()
     _, new_stats = _run_interpolation(

@@ -32,6 +32,7 @@ from ._cli import (
     _color_max,
     _finish_run,
     _frame_summary,
+    _frame_writer,
     _g,
     _jax,
     _load_raw,
@@ -234,21 +235,11 @@ def _animate_into(
 ) -> int:  # fmt: skip
     """The frames, figures, animation and report of `_animate`, each written complete into the
     run's temporary folder, recorded, then moved into place (`_run_record.RunRecord`)."""
-    import numpy as np
-
-    import jaxinterp as ji
 
     T = len(ts)
     todo = [i for i in range(T) if i not in set(done)]
 
-    def write_batch(indices, frames, _stats):
-        for i, Vt in zip(indices, frames, strict=True):
-            if not np.all(np.isfinite(Vt)):
-                raise InputError(f"the animation produced non-finite vertices in frame {i}")
-            ji.save_mesh(record.temp_path(frame_names[i]), Vt, F_file)
-            X[i] = Vt
-        record.commit([frame_names[i] for i in indices])
-
+    write_batch = _frame_writer(record, frame_names, X, F_file, "animation")
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     start = time.perf_counter()
     _, stats = _run_interpolation(
