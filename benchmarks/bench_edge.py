@@ -39,8 +39,8 @@ except ImportError:  # run from a checkout without installing
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 from jaxinterp._interpolate import Interpolator  # noqa: E402
-from jaxinterp._intrinsic import triangle_inequality_violations  # noqa: E402
-from jaxinterp._linear_solve import CG  # noqa: E402
+from jaxinterp.blend._lengths import triangle_inequality_violations  # noqa: E402
+from jaxinterp.solve._linear_solve import CG  # noqa: E402
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from _timing import first_call_time, median_time, print_table, write_json  # noqa: E402
@@ -97,9 +97,9 @@ def realizations(max_steps: int, rtol: float | None) -> dict[str, object]:
     """The three realizations with their default options, CG's `max_steps` raised (Jacobi CG needs
     O(sqrt(n)) iterations: LSCM's default 5000 is not enough at 100k faces), and optionally one
     common `rtol` (defaults: LSCM 1e-10, BFF 1e-12, CETM's implicit step and layout 1e-12)."""
-    from jaxinterp._bff import BFF
-    from jaxinterp._cetm import CETM
-    from jaxinterp._lscm import LSCM
+    from jaxinterp.realize._bff import BFF
+    from jaxinterp.realize._cetm import CETM
+    from jaxinterp.realize._lscm import LSCM
 
     def cg(default: float) -> CG:
         return CG(rtol=default if rtol is None else rtol, max_steps=max_steps)

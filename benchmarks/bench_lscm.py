@@ -49,10 +49,10 @@ try:
     import jaxinterp  # noqa: F401
 except ImportError:  # run from a checkout without installing
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
-from jaxinterp import _linear_solve  # noqa: E402
 from jaxinterp._interpolate import Interpolator  # noqa: E402
-from jaxinterp._linear_solve import CG  # noqa: E402
-from jaxinterp._lscm import LSCM  # noqa: E402
+from jaxinterp.realize._lscm import LSCM  # noqa: E402
+from jaxinterp.solve import _linear_solve  # noqa: E402
+from jaxinterp.solve._linear_solve import CG  # noqa: E402
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from _timing import first_call_time, median_time, print_table, write_json  # noqa: E402

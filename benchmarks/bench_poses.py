@@ -35,7 +35,7 @@ except ImportError:  # run from a checkout without installing
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
     import jaxinterp as ji
 
-from jaxinterp._demo import ARM_ANGLE, LEG_ANGLE, _rotate, figure_handles  # noqa: E402
+from jaxinterp._cli._demo import ARM_ANGLE, LEG_ANGLE, _rotate, figure_handles  # noqa: E402
 
 
 def three_poses(n_faces: int):

@@ -13,7 +13,7 @@ forward Local/Global iteration and the adjoint CG both have other work at every 
 
 At every iterate `k` the jitted loss (forward: the frame and its statistics) and the jitted
 `jax.value_and_grad` of the loss (forward + adjoint) are timed once each, the host factor cache
-(`jaxinterp._host_solve.CACHE`) cleared before each call so the gradient does not reuse the
+(`jaxinterp.solve._host_solve.CACHE`) cleared before each call so the gradient does not reuse the
 forward's factorization; the gradient's value drives Adam. Printed per iterate: the forward's
 Local/Global iteration count, its time, the gradient's time and their ratio (gradient /
 forward, the goal being at most 2), the same ratio of process CPU time (less sensitive to other
@@ -46,7 +46,7 @@ except ImportError:  # run from a checkout without installing
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from _timing import block, environment, print_table, write_json  # noqa: E402
 
-from jaxinterp._host_solve import CACHE  # noqa: E402
+from jaxinterp.solve._host_solve import CACHE  # noqa: E402
 
 DATA = pathlib.Path(__file__).resolve().parents[2] / "shared" / "data" / "pairs" / "coarse"
 

@@ -68,7 +68,7 @@ mesh, and gives `ratio = ours / baseline` (below 1: ours is faster). The rows:
 
 Timing: ours are medians of `--repeats` steady-state calls (`--repeats-large` at >= 50k faces),
 blocked with `block_until_ready`, each at a different t in [0.4, 0.6] with the factor cache
-(`jaxinterp._host_solve.CACHE`) cleared first (numeric factorizations forgotten, symbolic analyses
+(`solve._host_solve.CACHE`) cleared first (numeric factorizations forgotten, symbolic analyses
 kept); the first call (t = 0.5: tracing, compilation and
 one run) is reported apart as `compile_s` = first call - steady median. Baselines are medians of
 the same number of calls after one warm-up.
@@ -128,7 +128,7 @@ import bench_blend  # noqa: E402
 import bench_lscm  # noqa: E402
 from _timing import block, compile_jit, median_time, print_table, write_json  # noqa: E402
 
-from jaxinterp._host_solve import CACHE  # noqa: E402
+from jaxinterp.solve._host_solve import CACHE  # noqa: E402
 
 GROUPS = ("lscm", "arap", "bff", "grad", "batch", "kernel", "profile")
 DATA = HERE.parents[1] / "shared" / "data" / "pairs"
@@ -356,7 +356,7 @@ def _lumped(P: np.ndarray, F: np.ndarray, n: int) -> np.ndarray:
 
 
 def _fix_gauge(X: np.ndarray, ref: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """`jaxinterp._local_global._fix_gauge` in NumPy: weighted mean and rotation to `ref`."""
+    """`realize._local_global._fix_gauge` in NumPy: weighted mean and rotation to `ref`."""
     X = X - (w @ X) / np.sum(w)
     re = np.sum(w * (ref[:, 0] * X[:, 0] + ref[:, 1] * X[:, 1]))
     im = np.sum(w * (ref[:, 0] * X[:, 1] - ref[:, 1] * X[:, 0]))
@@ -883,8 +883,8 @@ def group_profile(mesh: Mesh, table: Table, repeats: int) -> None:
     kept symbolic analysis) against QDLDL from scratch, cholespy, SciPy's splu and libigl."""
     import igl
 
-    from jaxinterp import _host_solve as hs
-    from jaxinterp._lscm import corner_laplacian
+    from jaxinterp.geometry._laplacian import corner_laplacian
+    from jaxinterp.solve import _host_solve as hs
 
     M, lab, res = mesh, mesh.label, mesh.results
     interp = ji.Interpolator(M.V0, M.V1, M.F, "log", ji.LSCM())
@@ -1005,7 +1005,7 @@ def group_profile(mesh: Mesh, table: Table, repeats: int) -> None:
 
 
 class HostProbe:
-    """The host side of the default solver (`jaxinterp._host_solve.CACHE`'s statistics) while
+    """The host side of the default solver (`jaxinterp.solve._host_solve.CACHE`'s statistics) while
     active: calls of the callback, factorizations made from scratch and refactored into a kept
     symbolic analysis, their time (matrix assembly included; summed over the threads of a
     batch), and the rest (pattern and cache look-up, hashing, back-substitution, copies)."""

@@ -40,19 +40,19 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
-from . import _memory
-from ._align import AbstractAlignment, Anchors, Centroid
-from ._blend import Blend, blend_jacobians, check_blend, face_jacobians, singular_values
-from ._connectivity import Connectivity, connectivity
-from ._extrapolation import LOG_EDGE_QUANTITY, LOG_QUANTITY, log_face_bounds
-from ._face_errors import error_if_faces
-from ._host_solve import host_threads, thread_pool
-from ._intrinsic import edge_lengths
-from ._linear_solve import Cholesky
-from ._mesh import Mesh, check_pair, check_same_faces, validate_faces
-from ._realization import AbstractRealization, realization
-from ._scale import working_scale
-from ._soup import soup_triangles, triangle_areas
+from .blend._blend import Blend, blend_jacobians, check_blend, face_jacobians, singular_values
+from .blend._extrapolation import LOG_EDGE_QUANTITY, LOG_QUANTITY, log_face_bounds
+from .geometry._connectivity import Connectivity, connectivity
+from .geometry._face_errors import error_if_faces
+from .geometry._intrinsic import edge_lengths
+from .geometry._mesh import Mesh, check_pair, check_same_faces, validate_faces
+from .geometry._scale import working_scale
+from .geometry._soup import soup_triangles, triangle_areas
+from .realize import AbstractRealization, realization
+from .realize._align import AbstractAlignment, Anchors, Centroid
+from .solve import _memory
+from .solve._host_solve import host_threads, thread_pool
+from .solve._linear_solve import Cholesky
 
 
 class Frame(eqx.Module):

@@ -118,7 +118,7 @@ def real(name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
     Skips the test when the shared data is absent. `F` is oriented counter-clockwise in `V0`.
     """
-    from jaxinterp._io import load_mesh, load_mesh_raw
+    from jaxinterp.inputs._io import load_mesh, load_mesh_raw
 
     rest = load_mesh(data_path("pairs", "coarse", f"{name}_rest.obj"))
     V1, F1 = load_mesh_raw(data_path("pairs", "coarse", f"{name}_deformed.obj"))

@@ -21,7 +21,7 @@ from conftest import data_path
 from hypothesis import assume, given, settings, strategies as st
 
 import jaxinterp as ji
-from jaxinterp._blend import singular_values
+from jaxinterp.blend._blend import singular_values
 
 BLENDS = ("log", "linear", "sqrt")
 

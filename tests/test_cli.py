@@ -202,7 +202,7 @@ def test_never_overwrites_an_input(work):
 
 def test_usage_errors_exit_2(capsys):
     # argparse errors: checked in-process (no JAX start-up needed)
-    from jaxinterp._cli import main
+    from jaxinterp._cli._main import main
 
     for argv, message in [
         (["interpolate", "s.obj", "t.obj", "--out", "x", "--blend", "cubic"], "invalid choice"),
@@ -221,7 +221,7 @@ def test_usage_errors_exit_2(capsys):
 
 
 def test_help_explains_every_option(capsys):
-    from jaxinterp._cli import main
+    from jaxinterp._cli._main import main
 
     with pytest.raises(SystemExit) as exc:
         main(["interpolate", "--help"])
@@ -249,7 +249,7 @@ def test_one_colour_scale_per_run():
     `--color-max`; an all-zero error has no made-up scale (the colour bar says "all faces 0")."""
     import argparse
 
-    from jaxinterp._cli import _animation_size, _color_max
+    from jaxinterp._cli._main import _animation_size, _color_max
 
     E = np.array([[0.0, 0.1], [0.3, np.nan]])
     assert _color_max(E, argparse.Namespace(color_max=None)) == 0.3
@@ -261,8 +261,8 @@ def test_one_colour_scale_per_run():
 
 def test_demo_runs_the_full_demo(tmp_path, monkeypatch, capsys):
     # in-process, with the demo replaced by a recorder: the arguments reach `run_demo`
-    import jaxinterp._demo
-    from jaxinterp._cli import main
+    import jaxinterp._cli._demo
+    from jaxinterp._cli._main import main
 
     calls = []
 
@@ -271,7 +271,7 @@ def test_demo_runs_the_full_demo(tmp_path, monkeypatch, capsys):
         progress("the table")
         return {"table": "the table"}
 
-    monkeypatch.setattr(jaxinterp._demo, "run_demo", fake_run_demo)
+    monkeypatch.setattr(jaxinterp._cli._demo, "run_demo", fake_run_demo)
     assert main(["demo", "--out", str(tmp_path / "d"), "--faces", "50", "--frames", "3"]) == 0
     assert calls == [(tmp_path / "d", 50, 3, "tutte")]
     assert "the table" in capsys.readouterr().out

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import jaxinterp as ji
-from jaxinterp._cli import MANIFEST, main
+from jaxinterp._cli._main import MANIFEST, main
 
 
 @pytest.fixture(scope="module")

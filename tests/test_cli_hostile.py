@@ -1,5 +1,5 @@
 """Hostile and careless uses of the command line (issue "Nothing silent"), run in this process
-through `jaxinterp._cli.main` on an 18-face grid: strict JSON, a resume that knows its inputs,
+through `jaxinterp._cli._main.main` on an 18-face grid: strict JSON, a resume that knows its inputs,
 a `--force` that deletes only what the tool recorded writing, one-line errors for unwritable
 outputs, absurd sizes refused up front, and no manifest left by a failed run."""
 
@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 import jaxinterp as ji
-from jaxinterp import _cli
-from jaxinterp._cli import main
+from jaxinterp._cli import _main as _cli
+from jaxinterp._cli._main import main
 
 ARGS = ["--frames", "3", "--realize", "lscm", "--no-figures", "--no-animation", "--no-progress"]
 

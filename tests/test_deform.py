@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 from conftest import data_path
 
-from jaxinterp._mesh import mesh_topology, signed_areas
-from jaxinterp._outline import demo_mesh, mesh_from_outline
 from jaxinterp.deform import cage_around, cauchy, cauchy_coordinates, tutte
+from jaxinterp.geometry._mesh import mesh_topology, signed_areas
+from jaxinterp.inputs._outline import demo_mesh, mesh_from_outline
 
 
 def _load_woody():
-    from jaxinterp._io import load_mesh
+    from jaxinterp.inputs._io import load_mesh
 
     mesh = load_mesh(data_path("planar", "woody.obj"))
     return mesh.vertices, mesh.faces

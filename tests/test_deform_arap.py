@@ -188,7 +188,7 @@ def test_pants_constraints_flip_free_by_the_fallback():
     """`method="auto"` warns with the Local/Global flip count and returns the flip-free
     continuation: handles on target, no face below ~1/4 of its rest area, ARAP energy within
     ~5% of the (folded) ARAP minimizer's, and a stationary point of ARAP + barrier."""
-    from jaxinterp._flatten import _DistortionEnergy
+    from jaxinterp.inputs._flatten import _DistortionEnergy
 
     mesh = ji.load_mesh(data_path("planar", "pants.obj"))
     V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)

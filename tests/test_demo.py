@@ -1,4 +1,4 @@
-"""The demo (`jaxinterp._demo.run_demo`), end to end on a small setting."""
+"""The demo (`jaxinterp._cli._demo.run_demo`), end to end on a small setting."""
 
 import json
 
@@ -7,7 +7,7 @@ import pytest
 from meshes import signed_areas
 
 import jaxinterp as ji
-from jaxinterp._demo import DEFORMATIONS, demo_deformation, figure_handles, run_demo
+from jaxinterp._cli._demo import DEFORMATIONS, demo_deformation, figure_handles, run_demo
 
 N_FACES = 200
 

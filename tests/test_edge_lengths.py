@@ -16,25 +16,24 @@ import numpy as np
 import pytest
 from conftest import data_path
 
-from jaxinterp._bff import BFF
-from jaxinterp._blend import blend_edge_lengths
-from jaxinterp._cetm import CETM, _hessian, cetm_energy, cetm_gradient, lobachevsky
-from jaxinterp._connectivity import connectivity
-from jaxinterp._distortion import distortion_error
 from jaxinterp._interpolate import Interpolator
-from jaxinterp._intrinsic import (
+from jaxinterp.blend._blend import blend_edge_lengths
+from jaxinterp.blend._distortion import distortion_error
+from jaxinterp.blend._lengths import curvature, triangle_inequality_violations
+from jaxinterp.deform import tutte
+from jaxinterp.geometry._connectivity import connectivity
+from jaxinterp.geometry._intrinsic import (
     corner_angles,
     corner_lengths,
-    curvature,
     edge_lengths,
     face_lengths,
     intrinsic_laplacian,
     triangle_inequality,
-    triangle_inequality_violations,
 )
-from jaxinterp._io import load_mesh
-from jaxinterp._outline import demo_mesh
-from jaxinterp.deform import tutte
+from jaxinterp.inputs._io import load_mesh
+from jaxinterp.inputs._outline import demo_mesh
+from jaxinterp.realize._bff import BFF
+from jaxinterp.realize._cetm import CETM, _hessian, cetm_energy, cetm_gradient, lobachevsky
 
 TS = np.array([0.0, 0.25, 0.5, 0.75, 1.0])
 DEG = 180 / np.pi
@@ -340,6 +339,6 @@ def test_gradients_match_finite_differences(realize):
 
 
 def test_realizations_are_registered():
-    from jaxinterp._realization import realization
+    from jaxinterp.realize import realization
 
     assert isinstance(realization("bff"), BFF) and isinstance(realization("cetm"), CETM)

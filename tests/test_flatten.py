@@ -8,7 +8,8 @@ from conftest import data_path
 from meshes import _grid, area_centroid, bbox_diagonal, grid, signed_areas
 
 import jaxinterp as ji
-from jaxinterp._flatten import (
+from jaxinterp.geometry._mesh import mesh_topology
+from jaxinterp.inputs._flatten import (
     _boundary_crossings,
     _BoundaryBarrier,
     _DistortionEnergy,
@@ -20,7 +21,6 @@ from jaxinterp._flatten import (
     flatten_file,
     isometric_soup,
 )
-from jaxinterp._mesh import mesh_topology
 
 
 def _areas_3d(V, F):

@@ -1,4 +1,4 @@
-"""The host sparse direct solver (`jaxinterp._host_solve`): its backends against SciPy's direct
+"""The host sparse direct solver (`solve._host_solve`): its backends against SciPy's direct
 solve, the reuse of a sparsity pattern's symbolic analysis, the detection of a changed pattern,
 implicit gradients through `jax.lax.custom_linear_solve`, and the batched path (frames factored
 in parallel threads) against one frame at a time."""
@@ -13,9 +13,9 @@ import pytest
 import scipy.sparse.linalg
 
 import jaxinterp as ji
-from jaxinterp import _host_solve as hs
-from jaxinterp._laplacian import solve_pinned
-from jaxinterp._lscm import corner_laplacian, lscm
+from jaxinterp.geometry._laplacian import corner_laplacian, solve_pinned
+from jaxinterp.realize._lscm import lscm
+from jaxinterp.solve import _host_solve as hs
 
 BACKENDS = ["qdldl", "cholespy", "scipy"] + (
     ["cholmod"] if importlib.util.find_spec("cvxopt") else []
@@ -96,7 +96,7 @@ def test_assembly_matches_the_matrix_free_operator(blob, rng):
     u = rng.standard_normal((conn.n_vertices, 2))
     free = np.ones((conn.n_vertices, 1))
     free[np.asarray(conn.pins)] = 0
-    from jaxinterp._lscm import _hessian_mv
+    from jaxinterp.realize._lscm import _hessian_mv
 
     expected = free * np.asarray(_hessian_mv(jnp.asarray(free * u), L, conn)) + (1 - free) * u
     np.testing.assert_allclose((A @ u.reshape(-1)).reshape(-1, 2), expected, atol=1e-12)

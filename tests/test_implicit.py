@@ -1,4 +1,4 @@
-"""The implicit rule of `jaxinterp._implicit` on a problem with a closed form.
+"""The implicit rule of `jaxinterp.solve._implicit` on a problem with a closed form.
 
 `E(x; theta) = |x - c(theta)|^2_A / 2` for an SPD `A`, invariant under nothing (no null space),
 and the same energy made translation-invariant in 2D (a Laplacian `A`, one vertex held fixed, the
@@ -11,8 +11,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxinterp._implicit import StationaryProblem, stationary_point
-from jaxinterp._linear_solve import CG, pcg
+from jaxinterp.solve._implicit import StationaryProblem, stationary_point
+from jaxinterp.solve._linear_solve import CG, pcg
 
 
 def _spd(n: int, seed: int) -> np.ndarray:

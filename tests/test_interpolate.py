@@ -17,8 +17,8 @@ import meshes
 import numpy as np
 import pytest
 
-from jaxinterp._align import Anchors, Centroid
 from jaxinterp._interpolate import Interpolator, interpolate
+from jaxinterp.realize._align import Anchors, Centroid
 
 BLENDS = ("log", "linear", "sqrt")
 
@@ -167,7 +167,7 @@ def test_eager_batches_run_in_chunks(monkeypatch):
     (`_in_chunks`): the frames and statistics are those of one `vmap`-ed call, also when the
     last chunk is padded, and a run-time error in a chunk is Equinox's readable one."""
     from jaxinterp import _interpolate
-    from jaxinterp._local_global import LocalGlobal
+    from jaxinterp.realize._local_global import LocalGlobal
 
     interp = interpolator("disk", "log")
     ts = np.linspace(0.0, 1.0, 7)

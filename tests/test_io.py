@@ -1,4 +1,4 @@
-"""Tests of reading and writing OBJ and OFF files (`jaxinterp._io`)."""
+"""Tests of reading and writing OBJ and OFF files (`jaxinterp.inputs._io`)."""
 
 import pathlib
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from conftest import data_path
 
-from jaxinterp._io import MeshFormatError, load_mesh, load_mesh_raw, save_mesh
-from jaxinterp._mesh import Mesh, check_pair, check_same_faces, mesh_topology, signed_areas
+from jaxinterp.geometry._mesh import Mesh, check_pair, check_same_faces, mesh_topology, signed_areas
+from jaxinterp.inputs._io import MeshFormatError, load_mesh, load_mesh_raw, save_mesh
 
 # ------------------------------------------------------------------------------------------------
 # Local helpers

@@ -13,11 +13,15 @@ import numpy as np
 import pytest
 import scipy.sparse
 
-from jaxinterp._blend import blend_jacobians, face_jacobians
-from jaxinterp._connectivity import connectivity
-from jaxinterp._laplacian import EdgeLaplacian, cotangents, edge_laplacian
-from jaxinterp._lscm import corner_laplacian
-from jaxinterp._soup import soup_triangles
+from jaxinterp.blend._blend import blend_jacobians, face_jacobians
+from jaxinterp.geometry._connectivity import connectivity
+from jaxinterp.geometry._laplacian import (
+    EdgeLaplacian,
+    corner_laplacian,
+    cotangents,
+    edge_laplacian,
+)
+from jaxinterp.geometry._soup import soup_triangles
 
 BLENDS = ("log", "linear", "sqrt")
 

@@ -35,7 +35,7 @@ import pytest
 from conftest import data_path
 
 import jaxinterp as ji
-from jaxinterp._local_global import local_global_energy
+from jaxinterp.realize._local_global import local_global_energy
 
 BLENDS = ("linear", "sqrt", "log")
 MODES = ("arap", "aeap", "baxter")

@@ -15,14 +15,14 @@ import numpy as np
 import pytest
 import scipy.sparse
 
-from jaxinterp._blend import blend_jacobians, face_jacobians
-from jaxinterp._connectivity import connectivity
-from jaxinterp._distortion import distortion, distortion_error
 from jaxinterp._interpolate import Interpolator
-from jaxinterp._laplacian import EdgeLaplacian
-from jaxinterp._linear_solve import CG
-from jaxinterp._lscm import LSCM, conformal_energy, corner_laplacian, lscm
-from jaxinterp._soup import soup_triangles
+from jaxinterp.blend._blend import blend_jacobians, face_jacobians
+from jaxinterp.blend._distortion import distortion, distortion_error
+from jaxinterp.geometry._connectivity import connectivity
+from jaxinterp.geometry._laplacian import EdgeLaplacian, corner_laplacian
+from jaxinterp.geometry._soup import soup_triangles
+from jaxinterp.realize._lscm import LSCM, conformal_energy, lscm
+from jaxinterp.solve._linear_solve import CG
 
 BLENDS = ("log", "linear", "sqrt")
 
@@ -263,7 +263,7 @@ def test_cg_converges_with_its_defaults(disk_pair):
 
 
 def test_default_solver_is_cholesky_on_cpu(disk_pair):
-    from jaxinterp import _linear_solve
+    from jaxinterp.solve import _linear_solve
 
     V0, V1, F = disk_pair
     interp = Interpolator(V0, V1, F)
@@ -277,7 +277,7 @@ def test_default_solver_is_cholesky_on_cpu(disk_pair):
 
 
 def test_host_cholesky_matches_cg(disk_pair):
-    from jaxinterp import _linear_solve
+    from jaxinterp.solve import _linear_solve
 
     if not hasattr(_linear_solve, "Cholesky"):
         pytest.skip("jaxinterp has no host direct solver (Cholesky) yet")

@@ -1,4 +1,4 @@
-"""The memory model (`jaxinterp._memory`): estimates, the check against the available memory, and
+"""The memory model (`solve._memory`): estimates, the check against the available memory, and
 (opt-in, `JAXINTERP_SCALE_TEST=1`) a 100k-face interpolation whose peak RSS is measured."""
 
 import json
@@ -13,7 +13,7 @@ import meshes
 import pytest
 
 import jaxinterp as ji
-from jaxinterp._memory import (
+from jaxinterp.solve._memory import (
     CALIBRATION,
     ENV_LIMIT,
     InsufficientMemoryError,
@@ -49,7 +49,7 @@ def test_grows_with_the_mesh_and_the_frames(realize):
 
 def test_the_factor_cache_is_bounded_in_long_runs():
     # 256 frames of LSCM at 100k faces, one at a time: the host keeps the factors of the last 8
-    # (jaxinterp._host_solve.RETAIN per sparsity pattern), refactoring the oldest for a new frame.
+    # (solve._host_solve.RETAIN per sparsity pattern), refactoring the oldest for a new frame.
     long_run = estimate_memory(51_117, 100_890, "lscm", 256, batch=1)
     assert long_run == estimate_memory(51_117, 100_890, "lscm", 8, batch=1)
     assert estimate_memory(51_117, 100_890, "lscm", 4, batch=1) < long_run < 1.5e9

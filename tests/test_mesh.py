@@ -1,11 +1,11 @@
-"""Tests of mesh validation, orientation, topology and source/target checks (`jaxinterp._mesh`)."""
+"""Tests of mesh validation, orientation, topology and source/target checks."""
 
 import re
 
 import numpy as np
 import pytest
 
-from jaxinterp._mesh import (
+from jaxinterp.geometry._mesh import (
     Mesh,
     MeshTopology,
     check_pair,

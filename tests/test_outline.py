@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from jaxinterp._mesh import Mesh, signed_areas
-from jaxinterp._outline import (
+from jaxinterp.geometry._mesh import Mesh, signed_areas
+from jaxinterp.inputs._outline import (
     _first_crossing,
     _polygon_area,
     _polygon_centroid,

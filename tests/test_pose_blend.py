@@ -11,7 +11,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 import jaxinterp as ji
-from jaxinterp._pose_kernel import blend_margin
+from jaxinterp.blend._pose_kernel import blend_margin
 
 SETTINGS = settings(
     max_examples=int(os.environ.get("JAXINTERP_PROPERTY_EXAMPLES", "15")),

@@ -27,7 +27,7 @@ def test_unknown_name_is_an_attribute_error():
 def test_import_help_and_usage_errors_do_not_import_jax():
     code = (
         "import sys, jaxinterp\n"
-        "from jaxinterp._cli import main\n"
+        "from jaxinterp._cli._main import main\n"
         "assert 'jax' not in sys.modules, 'import jaxinterp imported JAX'\n"
         "for argv in (['--help'], ['interpolate', '--help'], ['interpolate', 'a.obj']):\n"
         "    try:\n"

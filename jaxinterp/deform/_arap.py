@@ -83,8 +83,9 @@ def _check_handles(handles, targets, n: int) -> tuple[np.ndarray, np.ndarray]:
 @jax.jit
 def _local(X, P, F, cot):
     """The local step at `X`: the divergence `b` of the closest rotations, and the energy."""
-    from .._local_global import local_step, poisson_rhs, soup_jacobians
-    from .._soup import triangle_areas
+    from ..geometry._laplacian import poisson_rhs
+    from ..geometry._soup import triangle_areas
+    from ..realize._local_global import local_step, soup_jacobians
 
     J = soup_jacobians(X, P, F)
     R = local_step(J, "arap")
@@ -126,7 +127,7 @@ def _pinned_solver(A: scipy.sparse.csr_matrix, free: np.ndarray, fixed: np.ndarr
 
 def _biharmonic(V, F, L, handles, targets):
     """`V` plus the biharmonic displacement `L M^{-1} L d = 0` that moves the handles."""
-    from .._mesh import signed_areas
+    from ..geometry._mesh import signed_areas
 
     n = V.shape[0]
     mass = np.bincount(F.ravel(), weights=np.repeat(signed_areas(V, F) / 3, 3), minlength=n)
@@ -142,7 +143,7 @@ def _flip_free(
     V: np.ndarray, F: np.ndarray, h: np.ndarray, T: np.ndarray, barrier: float
 ) -> np.ndarray:
     """The flip-free continuation from the rest pose `V` to the handle targets (see `arap`)."""
-    from .._flatten import _STEP_FRACTION, _descend, _DistortionEnergy, _max_step, _signed
+    from ..inputs._flatten import _STEP_FRACTION, _descend, _DistortionEnergy, _max_step, _signed
 
     n = V.shape[0]
     energy = _DistortionEnergy(V[F], F, n, arap=1.0, sd=barrier)
@@ -301,8 +302,8 @@ def arap(
     stuck too); `RuntimeError` when the Local/Global iteration does not converge within
     `max_steps`.
     """
-    from .._flatten import float64_cpu
-    from .._mesh import signed_areas, validate_mesh
+    from ..geometry._mesh import signed_areas, validate_mesh
+    from ..inputs._flatten import float64_cpu
 
     if method not in METHODS:
         raise ValueError(f"arap: unknown method {method!r}; expected one of {METHODS}")

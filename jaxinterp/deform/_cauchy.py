@@ -22,7 +22,7 @@ def _show(indices: np.ndarray) -> str:
 
 def _check_cage(cage: ArrayLike, name: str) -> Float[np.ndarray, "n 2"]:
     """A simple polygon `(n, 2)`, `n >= 3`, finite, no repeated points, not self-intersecting."""
-    from .._outline import _first_crossing, _polygon_area
+    from ..inputs._outline import _first_crossing, _polygon_area
 
     C = np.asarray(cage, dtype=np.float64)
     if C.ndim != 2 or C.shape[1] != 2:
@@ -98,7 +98,7 @@ def cauchy_coordinates(
     self-intersecting, zero area), or when points are outside the cage or on it (within
     `1e-12` times its diameter), with their count and first indices.
     """
-    from .._outline import _polygon_area
+    from ..inputs._outline import _polygon_area
 
     C = _check_cage(cage, "cage")
     X = np.asarray(points, dtype=np.float64)
@@ -181,7 +181,7 @@ def cauchy(
     fz = coords @ (W[:, 0] + 1j * W[:, 1])
     U = np.stack([fz.real, fz.imag], axis=1)
     if F is not None:
-        from .._mesh import signed_areas
+        from ..geometry._mesh import signed_areas
 
         F = np.asarray(F)
         if F.ndim != 2 or F.shape[1] != 3 or not np.issubdtype(F.dtype, np.integer):

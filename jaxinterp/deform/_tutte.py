@@ -58,7 +58,7 @@ def tutte(
     has flipped or collapsed faces (signed area `<= 0`, which only rounding can cause), with their
     count and first indices.
     """
-    from .._mesh import mesh_topology, signed_areas, validate_mesh
+    from ..geometry._mesh import mesh_topology, signed_areas, validate_mesh
 
     V, F = validate_mesh(np.asarray(V), np.asarray(F), name="tutte")
     if radius is not None:

@@ -33,9 +33,9 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, ArrayLike, Float, Int
 
-from ._align import _rotate, area_centroid
-from ._linear_solve import CG
-from ._local_global import LocalGlobal
+from ..realize._align import _rotate, area_centroid
+from ..realize._local_global import LocalGlobal
+from ..solve._linear_solve import CG
 from ._pose_blend import PoseBlend, _frames
 
 SOLVERS = ("gauss-newton", "levenberg-marquardt")

@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int
 
-from ._scale import power_of_two_scale
+from ..geometry._scale import power_of_two_scale
 
 Blend: TypeAlias = Literal["log", "linear", "sqrt"]
 BLENDS: tuple[str, ...] = ("log", "linear", "sqrt")

@@ -14,15 +14,16 @@ difference, so rotations beyond pi do not wrap. The frame is the area-weighted l
 interpolator's alignment rule.
 """
 
+from typing import ClassVar
+
 import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
-from ._blend import Blend, blend_jacobians
-from ._laplacian import cotangents, edge_laplacian
-from ._linear_solve import Cholesky, LinearSolver, default_solver
-from ._local_global import poisson_rhs, poisson_solve
-from ._realization import AbstractRealization
+from ..blend._blend import Blend, blend_jacobians
+from ..geometry._laplacian import cotangents, edge_laplacian, poisson_rhs, poisson_solve
+from ..solve._linear_solve import Cholesky, LinearSolver, default_solver
+from ._base import AbstractRealization
 
 
 def _wrap(x: Array) -> Array:
@@ -64,6 +65,8 @@ class Baxter(AbstractRealization):
 
     **Arguments:** `solver`, the linear solver of the Poisson solve (as for `jaxinterp.LSCM`).
     """
+
+    names: ClassVar[tuple[str, ...]] = ("baxter",)
 
     solver: LinearSolver = eqx.field(default_factory=default_solver)
 

@@ -49,10 +49,9 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from ._align import normalize_area
-from ._bff import _safe_lengths, angle_options, interior_mask
-from ._connectivity import Connectivity
-from ._intrinsic import (
+from ..blend._lengths import safe_blended_lengths
+from ..geometry._connectivity import Connectivity
+from ..geometry._intrinsic import (
     angle_sums,
     check_triangle_inequality,
     corner_angles,
@@ -60,11 +59,13 @@ from ._intrinsic import (
     heron_areas,
     intrinsic_laplacian,
 )
-from ._laplacian import EdgeLaplacian, solve_pinned
-from ._linear_solve import CG, Cholesky, LinearSolver, tight_solver
+from ..geometry._laplacian import EdgeLaplacian, solve_pinned
+from ..solve._linear_solve import CG, Cholesky, LinearSolver, tight_solver
+from ..solve._options import check_integer, check_tolerance
+from ._align import normalize_area
+from ._base import AbstractRealization
+from ._bff import angle_options, interior_mask
 from ._lscm import lscm
-from ._options import check_integer, check_tolerance
-from ._realization import AbstractRealization
 
 
 def _bernoulli(n: int) -> list[Fraction]:
@@ -308,6 +309,8 @@ class CETM(AbstractRealization):
     `triangle_inequality_violations`.
     """
 
+    names: ClassVar[tuple[str, ...]] = ("cetm",)
+
     blends_edge_lengths: ClassVar[bool] = True
     atol: float = 1e-10
     max_steps: int = eqx.field(static=True, default=50)
@@ -321,7 +324,7 @@ class CETM(AbstractRealization):
 
     def __call__(self, interp, t):
         conn = interp.conn
-        (l_t,), (ell,) = _safe_lengths(interp, t, [conn.edges])
+        (l_t,), (ell,) = safe_blended_lengths(interp, t, [conn.edges])
         u, stats = cetm_scale_factors(
             ell,
             conn,

@@ -57,7 +57,7 @@ class InputError(Exception):
 def _jax():
     import jax
 
-    from ._cache import use_compilation_cache
+    from .._cache import use_compilation_cache
 
     jax.config.update("jax_enable_x64", True)
     use_compilation_cache()  # compiled programs kept for the next run (JAXINTERP_CACHE_DIR)
@@ -102,7 +102,7 @@ def _check_outputs(outputs: Sequence[pathlib.Path], inputs: Sequence[pathlib.Pat
 def _atomic_write_text(path: pathlib.Path, text: str) -> None:
     """Write `text` to a temporary file next to `path` (flushed to disk), then rename it over
     `path`: an interrupted run leaves the old file or the new one, never a truncated one."""
-    from ._io import _write_atomically
+    from ..inputs._io import _write_atomically
 
     _write_atomically(path, text)
 
@@ -139,7 +139,7 @@ def _check_exists(path: pathlib.Path, what: str) -> None:
 def _planar(V, path: pathlib.Path):
     """Drop a constant z column; refuse a non-planar file: the library's own rule
     (`jaxinterp._mesh.PLANAR_RTOL`, relative to the bounding box, as `load_mesh` applies)."""
-    from ._mesh import _check_vertices
+    from ..geometry._mesh import _check_vertices
 
     try:
         return _check_vertices(V, str(path))
@@ -324,7 +324,7 @@ def _run_interpolation(interp, ts, batch: int, progress: bool, **kwargs):
     except InputError:
         raise
     except Exception as err:  # equinox run-time errors (non-convergence, invalid lengths)
-        from ._interpolate import raise_if_interrupted
+        from .._interpolate import raise_if_interrupted
 
         raise_if_interrupted(err)  # a Ctrl-C that landed in a host callback
         if progress:
@@ -434,8 +434,8 @@ def _check_run_memory(ji, n_vertices: int, n_faces: int, realize: str, T: int, b
     frame (the frames, their errors, report rows). `JAXINTERP_MEMORY_LIMIT` sets the memory
     taken as available, or turns the check off (`off`). Called first with the sizes counted in
     the source file's lines (`_size_hint`, before it is parsed), then with the parsed mesh."""
-    from ._memory import check_interpolation_memory
-    from ._realization import realization
+    from ..realize import realization
+    from ..solve._memory import check_interpolation_memory
 
     extra = T * (CLI_FRAME_BYTES + 4 * 16 * n_vertices + 17 * n_faces)
     try:
@@ -507,7 +507,7 @@ def _interpolate(args: argparse.Namespace) -> int:
     except ValueError as err:
         raise InputError(_one_line(err)) from None
     try:
-        from ._interpolate import _check_extrapolation
+        from .._interpolate import _check_extrapolation
 
         _check_extrapolation(interp, ts.reshape(()) if args.t is not None else ts)  # before writing
     except ValueError as err:
@@ -549,7 +549,7 @@ def _frame_writer(record, frame_names, X, F_file, what: str):
 def _write_animation(record, name, X, F, K, D, V0, titles, args) -> None:
     """The run's animation `name`, coloured as `--color` says (|D_err|, |K_err| on the run's
     scale, `_color_max`; the checkerboard of `V0`; nothing), written and recorded."""
-    from . import _plot
+    from ..plot import _plot
 
     values = {"D": D, "K": K}.get(args.color)
     _plot.save_animation(
@@ -682,7 +682,7 @@ def _interpolate_into(
 
 
 def _write_figures(record, V0, V1, F, X, ts, K, D, mid, args) -> None:
-    from . import _plot
+    from ..plot import _plot
 
     out = record.tmp
 
@@ -1100,7 +1100,7 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     d.set_defaults(func=_demo)
-    from ._cli_animate import add_parser as add_animate  # the `animate` command (keyframes)
+    from ._animate import add_parser as add_animate  # the `animate` command (keyframes)
 
     add_animate(sub)
     return parser

@@ -29,11 +29,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
-from ._align import lumped_areas
-from ._blend import Blend
-from ._interpolate import Frame, Interpolator
+from .._interpolate import Frame, Interpolator
+from ..blend._blend import Blend
+from ..realize import AbstractRealization
+from ..realize._align import lumped_areas
 from ._pose_blend import PoseBlend
-from ._realization import AbstractRealization
 
 SPLINES = ("bspline", "piecewise")
 KNOTS = ("times", "uniform", "chordal")

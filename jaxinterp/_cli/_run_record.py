@@ -194,7 +194,7 @@ class RunRecord:
         self.tmp = out / f"{TEMP_PREFIX}{self.token}"
 
     def _save(self) -> None:
-        from ._io import _write_atomically
+        from ..inputs._io import _write_atomically
 
         _write_atomically(self.out / MANIFEST, json.dumps(self.data, indent=2) + "\n")
 

@@ -40,22 +40,20 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from ._align import normalize_area
-from ._connectivity import Connectivity
-from ._intrinsic import (
+from ..blend._lengths import safe_blended_lengths
+from ..geometry._connectivity import Connectivity
+from ..geometry._intrinsic import (
     angle_sums,
-    blended_lengths,
     check_triangle_inequality,
     corner_angles,
     corner_lengths,
-    edge_lengths,
     heron_areas,
     intrinsic_laplacian,
-    triangle_inequality,
 )
-from ._laplacian import solve_pinned
-from ._linear_solve import CG, LinearSolver, tight_solver
-from ._realization import AbstractRealization
+from ..geometry._laplacian import solve_pinned
+from ..solve._linear_solve import CG, LinearSolver, tight_solver
+from ._align import normalize_area
+from ._base import AbstractRealization
 
 # Angle residuals below this (radians) are rounding noise: absolute floor of the solves whose
 # right-hand sides are angle defects (they vanish, up to rounding, for a planar mesh).
@@ -149,21 +147,6 @@ def bff_flatten(
     return X, stats
 
 
-def _safe_lengths(interp, t, pairs_list):
-    """`(blended, safe)`: the blended lengths of each array of vertex pairs, and the same with the
-    source's lengths in their place when some face fails the triangle inequality (so nothing
-    downstream is NaN; the frame then raises through `check_triangle_inequality`)."""
-    conn = interp.conn
-    blended = [blended_lengths(interp, t, p) for p in pairs_list]
-    bad = triangle_inequality(corner_lengths(blended[0], conn.face_edges))
-    any_bad = jnp.any(bad)
-    safe = [
-        jnp.where(any_bad, edge_lengths(interp.V0, p), lb)
-        for p, lb in zip(pairs_list, blended, strict=True)
-    ]
-    return blended, safe
-
-
 class BFF(AbstractRealization):
     r"""Boundary First Flattening of the blended edge lengths with `u_B = 0` (Sec. 6.2, Alg. 5).
 
@@ -182,6 +165,8 @@ class BFF(AbstractRealization):
     returns).
     """
 
+    names: ClassVar[tuple[str, ...]] = ("bff",)
+
     blends_edge_lengths: ClassVar[bool] = True
     solver: LinearSolver = eqx.field(default_factory=tight_solver)
 
@@ -198,7 +183,7 @@ class BFF(AbstractRealization):
     def __call__(self, interp, t):
         conn = interp.conn
         seg = jnp.stack([conn.boundary, conn.boundary_next], axis=1)
-        (l_t, _), (ell, lb) = _safe_lengths(interp, t, [conn.edges, seg])
+        (l_t, _), (ell, lb) = safe_blended_lengths(interp, t, [conn.edges, seg])
         X, stats = bff_flatten(ell, lb, conn, self.solver)
         X = normalize_area(X, conn.F, jnp.sum(heron_areas(corner_lengths(ell, conn.face_edges))))
         X, bad = check_triangle_inequality(X, corner_lengths(l_t, conn.face_edges))

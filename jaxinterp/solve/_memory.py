@@ -135,12 +135,12 @@ def _model_and_cache(realize) -> tuple[str, _Model, int | None]:
         if realize not in _MODELS:
             raise ValueError(f"realize must be one of {tuple(_MODELS)}, got {realize!r}")
         return realize, _MODELS[realize], 256
-    from ._baxter import Baxter
-    from ._bff import BFF
-    from ._cetm import CETM
+    from ..realize._baxter import Baxter
+    from ..realize._bff import BFF
+    from ..realize._cetm import CETM
+    from ..realize._local_global import LocalGlobal
+    from ..realize._lscm import LSCM
     from ._linear_solve import Cholesky
-    from ._local_global import LocalGlobal
-    from ._lscm import LSCM
 
     kinds: dict[type, str] = {LSCM: "lscm", Baxter: "baxter", BFF: "bff", CETM: "cetm"}
     name = realize.mode if isinstance(realize, LocalGlobal) else kinds.get(type(realize))

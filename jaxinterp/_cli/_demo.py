@@ -89,7 +89,7 @@ def demo_deformation(V: np.ndarray, F: np.ndarray, kind: str = "arap") -> np.nda
     - `"cauchy"`: `jaxinterp.deform.cauchy` with a 16-gon cage whose vertices turn about the
       centre by an angle growing linearly with height (a conformal twist of the upper body).
     """
-    from .deform import arap, cage_around, cauchy, tutte
+    from ..deform import arap, cage_around, cauchy, tutte
 
     if kind == "arap":
         handles, targets = figure_handles(V)
@@ -150,8 +150,8 @@ def _write_figures(
     and by `|D_err|` (one grid each, one colour scale per error), the histograms of both errors
     at `t = 0.5`, and the curves `log K(t)`, `log D(t)` of selected faces; one row per method in
     the last two. Returns the files written, relative to `out`."""
-    from ._distortion import distortion_error
-    from ._plot import _figure, comparison_grid, distortion_curves, error_histograms
+    from ..blend._distortion import distortion_error
+    from ..plot._plot import _figure, comparison_grid, distortion_curves, error_histograms
 
     names = list(frames_of)
     at_half = {tuple(name.split("_", 1)): X[mid] for name, X in frames_of.items()}
@@ -231,13 +231,13 @@ def run_demo(
     """
     import jax.numpy as jnp
 
-    from ._blend import check_blend
-    from ._distortion import distortion_error, flipped_faces
-    from ._flatten import float64_cpu
-    from ._interpolate import Interpolator
-    from ._io import save_mesh
-    from ._outline import demo_mesh
-    from ._realization import realization
+    from .._interpolate import Interpolator
+    from ..blend._blend import check_blend
+    from ..blend._distortion import distortion_error, flipped_faces
+    from ..inputs._flatten import float64_cpu
+    from ..inputs._io import save_mesh
+    from ..inputs._outline import demo_mesh
+    from ..realize import realization
 
     say = progress if progress is not None else (lambda _msg: None)
     if int(n_frames) != n_frames or n_frames < 2:
@@ -302,7 +302,7 @@ def run_demo(
                 for name, X in frames_of.items()
             }
             vmax = max(float(np.max(np.abs(e[:n_frames]))) for e in errors.values()) or 1.0
-            from ._plot import save_animation
+            from ..plot._plot import save_animation
 
             for name, X in frames_of.items():
                 folder = out / "frames" / name

@@ -8,7 +8,7 @@ import secrets
 import numpy as np
 from jaxtyping import Float, Int
 
-from ._mesh import Mesh, validate_mesh
+from ..geometry._mesh import Mesh, validate_mesh
 
 __all__ = ["MeshFormatError", "load_mesh", "load_mesh_raw", "save_mesh"]
 

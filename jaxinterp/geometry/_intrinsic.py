@@ -5,31 +5,25 @@ Edge-length blending (Eq. 15-17) gives every edge of the shared connectivity one
 Alg. 1/2), but not necessarily flat, and, for logarithmic blending, not even a valid metric, since
 `l0^(1-t) l1^t` may break the triangle inequality (Sec. 5.2; Fig. 3's Tutte example).
 
-This module holds the intrinsic geometry shared by the BFF and CETM realizations (Alg. 5):
+This module holds the intrinsic geometry shared by the BFF and CETM realizations (Alg. 5); the
+blended lengths themselves, and Fig. 3's curvature of them, are in `jaxinterp.blend._lengths`.
 
-- `edge_lengths(V, edges)`, `blended_lengths(interp, t)`, `corner_lengths(l, face_edges)`;
+- `edge_lengths(V, edges)`, `corner_lengths(l, face_edges)`;
 - `corner_angles(lengths)`: the angles from the lengths alone, by the half-angle formula in an
   `atan2` form that is accurate for needles and extends continuously past degeneracy (an angle
   opposite a too-long edge is `pi`, the other two `0`, as in Springborn et al. 2008);
 - `heron_areas`, `intrinsic_laplacian` (cotan weights from lengths, `-igl.cotmatrix_intrinsic`);
 - `triangle_inequality(lengths)`: the faces whose lengths fail (or nearly fail) it;
-- `curvature(V0, V1, F, t, blend)`: Fig. 3's discrete Gaussian curvature `2 pi - sum of angles`
-  at interior vertices, **in radians** (the paper plots degrees: multiply by `180 / pi`);
-- `triangle_inequality_violations(V0, V1, F, t, blend)`: an eager helper listing failing faces.
 
 Inside a realization (traced), a failing face is reported by `check_triangle_inequality` through
 `equinox.error_if`: the frame raises at run time with a message containing "triangle
 inequality", the first failing face and their number; no NaN mesh is ever returned.
 """
 
-import functools
-
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
-from ._blend import Blend, blend_edge_lengths, check_blend
 from ._face_errors import error_if_faces
 from ._laplacian import EdgeLaplacian
 
@@ -43,18 +37,6 @@ def edge_lengths(V: Float[ArrayLike, "V 2"], edges: Int[ArrayLike, "E 2"]) -> Fl
     V, edges = jnp.asarray(V), jnp.asarray(edges)
     d = V[edges[:, 0]] - V[edges[:, 1]]
     return jnp.sqrt(jnp.sum(d**2, axis=-1))
-
-
-def blended_lengths(interp, t: Float[ArrayLike, ""], pairs: Int[Array, "P 2"] | None = None):
-    """The blended length (Alg. 3, Eq. 15-17) of every edge of `interp` at time `t`.
-
-    `blend_edge_lengths(l0, l1, t, interp.blend)` of the source and target lengths. `pairs`
-    `(P, 2)` gives other vertex pairs instead of the edges (e.g. the boundary segments).
-    """
-    pairs = interp.conn.edges if pairs is None else pairs
-    l0 = edge_lengths(interp.V0, pairs)
-    l1 = edge_lengths(interp.V1, pairs)
-    return blend_edge_lengths(l0, l1, t, interp.blend)
 
 
 def corner_lengths(ell: Float[Array, " E"], face_edges: Int[Array, "F 3"]) -> Float[Array, "F 3"]:
@@ -182,115 +164,15 @@ def check_triangle_inequality(
     return x, bad
 
 
-def _interior_mask(F: np.ndarray, n: int) -> np.ndarray:
-    from ._mesh import mesh_topology
-
-    topo = mesh_topology(F, n)
-    return ~np.asarray(topo.is_boundary_vertex)
-
-
-def _blended_face_lengths(V0, V1, F, t, blend) -> Array:
-    return blend_edge_lengths(face_lengths(V0, F), face_lengths(V1, F), t, check_blend(blend))
-
-
-@functools.partial(jax.jit, static_argnames=("blend", "rtol"))
-def _violations_kernel(V0, V1, F, t, blend, rtol):
-    return triangle_inequality(_blended_face_lengths(V0, V1, F, t, blend), rtol)
-
-
-@functools.partial(jax.jit, static_argnames=("blend", "check"))
-def _curvature_kernel(V0, V1, F, interior, t, blend, check):
-    lengths = _blended_face_lengths(V0, V1, F, t, blend)
-    bad = triangle_inequality(lengths)
-    if check:
-        lengths, _ = check_triangle_inequality(lengths, lengths)
-    theta = angle_sums(corner_angles(lengths), F, V0.shape[0])
-    K = jnp.where(interior, 2 * jnp.pi - theta, 0.0)
-    n_int = jnp.maximum(jnp.sum(interior.astype(K.dtype)), 1.0)
-    return K, jnp.sum(jnp.abs(K)) / n_int, bad
-
-
-def _concrete(*xs) -> bool:
-    return not any(isinstance(x, jax.core.Tracer) for x in xs)
-
-
-def triangle_inequality_violations(
-    V0: Float[ArrayLike, "V 2"],
-    V1: Float[ArrayLike, "V 2"],
-    F: Int[ArrayLike, "F 3"],
-    t: float,
-    blend: Blend = "log",
-    rtol: float = TRIANGLE_RTOL,
-) -> np.ndarray:
-    """The indices of the faces whose blended edge lengths (Alg. 3) at `t` fail the triangle
-    inequality (see `triangle_inequality`), as a NumPy array (empty when the frame is valid).
-
-    An eager helper (concrete inputs) for checking a pair before realizing it with `"bff"` or
-    `"cetm"`. Face indices refer to the rows of `F` (re-orienting faces does not change them).
-    """
-    V0, V1 = jnp.asarray(V0, float), jnp.asarray(V1, float)
-    F = jnp.asarray(np.asarray(F, dtype=np.int32))
-    bad = _violations_kernel(V0, V1, F, jnp.asarray(t, float), check_blend(blend), float(rtol))
-    return np.flatnonzero(np.asarray(bad))
-
-
-def curvature(
-    V0: Float[ArrayLike, "V 2"],
-    V1: Float[ArrayLike, "V 2"],
-    F: Int[ArrayLike, "F 3"],
-    t: Float[ArrayLike, ""],
-    blend: Blend = "log",
-) -> tuple[Float[Array, " V"], Float[Array, ""]]:
-    r"""The discrete Gaussian curvature of the intrinsic mesh blended by edge lengths (Fig. 3).
-
-    With the blended lengths of Alg. 3 at `t`, the curvature of an interior vertex is its angle
-    defect `K_i = 2 pi - sum of its corner angles`, **in radians** (Fig. 3 plots degrees:
-    `K * 180 / pi`). Boundary vertices get 0.
-
-    **Arguments:** source and target vertices `(V, 2)`, faces `(F, 3)` (concrete, consistently
-    oriented either way), the time `t`, and the blend `"log"`, `"linear"` or `"sqrt"`.
-
-    **Returns:** `(K, mean_abs)`: `K` `(V,)`, and the mean of `|K_i|` over the interior vertices
-    (the "average curvature" of Fig. 3; 0 when there are none). Jit-compiled per mesh size;
-    differentiable in `V0`, `V1`, `t`.
-
-    **Raises:** `ValueError` (when the inputs are concrete) if the blended lengths break the
-    triangle inequality on some face, naming their number and the first faces; with traced
-    inputs the same check is a run-time `equinox` error.
-    """
-    blend = check_blend(blend)
-    F = np.asarray(F, dtype=np.int32)
-    V0, V1 = jnp.asarray(V0, float), jnp.asarray(V1, float)
-    interior = jnp.asarray(_interior_mask(F, V0.shape[0]))
-    t_arr = jnp.asarray(t, float)
-    concrete = _concrete(V0, V1, t_arr)
-    K, mean_abs, bad = _curvature_kernel(
-        V0, V1, jnp.asarray(F), interior, t_arr, blend, not concrete
-    )
-    if concrete:
-        bad = np.flatnonzero(np.asarray(bad))
-        if bad.size:
-            t_value = float(np.asarray(t))
-            raise ValueError(
-                f"the blended edge lengths ({blend} blending, t={t_value}) break the triangle "
-                f"inequality on {bad.size} face(s): {bad[:10].tolist()}"
-                f"{' ...' if bad.size > 10 else ''}"
-            )
-    return K, mean_abs
-
-
 __all__ = [
     "angle_sums",
-    "blended_lengths",
     "check_triangle_inequality",
     "corner_angles",
     "corner_lengths",
-    "curvature",
     "edge_lengths",
     "face_lengths",
     "heron_areas",
     "intrinsic_cotangents",
     "intrinsic_laplacian",
     "triangle_inequality",
-    "triangle_inequality_violations",
 ]

@@ -6,9 +6,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
+from ..geometry._scale import power_of_two_scale
+from ..geometry._soup import triangle_areas
 from ._blend import face_jacobians, singular_values
-from ._scale import power_of_two_scale
-from ._soup import triangle_areas
 
 
 def _check_measured(

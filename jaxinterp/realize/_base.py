@@ -3,9 +3,11 @@
 A realization is an `equinox.Module` holding its options; called with an `Interpolator` and a
 time `t` it returns the frame's shape `X` `(V, 2)` (placed rigidly afterwards by the
 interpolator's alignment rule) and a dict of per-frame statistics. The strings accepted by
-`Interpolator(realize=...)` name the realizations with default options.
+`Interpolator(realize=...)` name the realizations with default options: each class lists its
+names (`names`), and `registry()` collects them from the subclasses.
 """
 
+import functools
 from collections.abc import Callable
 from typing import ClassVar
 
@@ -23,6 +25,14 @@ class AbstractRealization(eqx.Module):
     """
 
     blends_edge_lengths: ClassVar[bool] = False
+    #: The strings that name this realization in `Interpolator(realize=...)` and the CLI's
+    #: `--realize` (with the options `from_name(name)` gives); empty for an unnamed one.
+    names: ClassVar[tuple[str, ...]] = ()
+
+    @classmethod
+    def from_name(cls, name: str) -> "AbstractRealization":
+        """The realization called `name` (one of `names`) with its default options."""
+        return cls()
 
     def __call__(self, interp, t: Float[Array, ""]) -> tuple[Float[Array, "V 2"], dict[str, Array]]:
         raise NotImplementedError
@@ -37,23 +47,35 @@ class AbstractRealization(eqx.Module):
         return False
 
 
-def _registry() -> dict[str, Callable[[], AbstractRealization]]:
-    from ._baxter import Baxter
-    from ._bff import BFF
-    from ._cetm import CETM
-    from ._local_global import aeap, arap
-    from ._lscm import LSCM
+def _subclasses(cls: type[AbstractRealization]) -> list[type[AbstractRealization]]:
+    out: list[type[AbstractRealization]] = []
+    for sub in cls.__subclasses__():
+        out.append(sub)
+        out.extend(_subclasses(sub))
+    return out
 
-    return {"lscm": LSCM, "arap": arap, "aeap": aeap, "baxter": Baxter, "bff": BFF, "cetm": CETM}
+
+def registry() -> dict[str, Callable[[], AbstractRealization]]:
+    """`name -> factory` of every realization class defined so far (its `names`).
+
+    Built from the subclasses of `AbstractRealization`, so a realization defined anywhere (a
+    plug-in) is known by its names as soon as its class exists; `jaxinterp.realize` imports the
+    built-in ones.
+    """
+    out: dict[str, Callable[[], AbstractRealization]] = {}
+    for cls in _subclasses(AbstractRealization):
+        for name in cls.__dict__.get("names", ()):
+            if name in out:
+                raise ValueError(f"two realizations are named {name!r}")
+            out[name] = functools.partial(cls.from_name, name)
+    return out
 
 
 def realization(realize: "str | AbstractRealization") -> AbstractRealization:
     """The realization named by `realize` (with default options), or `realize` itself."""
     if isinstance(realize, AbstractRealization):
         return realize
-    registry = _registry()
-    if realize not in registry:
-        raise ValueError(
-            f"realize must be one of {tuple(registry)} or a realization, got {realize!r}"
-        )
-    return registry[realize]()
+    names = registry()
+    if realize not in names:
+        raise ValueError(f"realize must be one of {tuple(names)} or a realization, got {realize!r}")
+    return names[realize]()

@@ -15,8 +15,9 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
-from ._host_solve import host_spd_solve
-from ._linear_solve import LinearSolver, SolveStats, default_solver, spd_solve
+from ..solve._host_solve import host_spd_solve
+from ..solve._linear_solve import LinearSolver, SolveStats, default_solver, spd_solve
+from ._connectivity import Connectivity
 
 
 def cotangents(P: Float[Array, "F 3 2"]) -> Float[Array, "F 3"]:
@@ -136,3 +137,28 @@ def solve_pinned(
     x, stats = spd_solve(matvec, free * b, diagonal=diag, x0=start, options=options, host=host)
     x = free * x
     return (x[:, 0] if column else x), stats
+
+
+def corner_laplacian(P: Float[Array, "F 3 2"], conn: Connectivity) -> EdgeLaplacian:
+    """The corner Laplace-Beltrami operator `Delta_cor` of the soup triangles `P` (Sec. 6.1.1)."""
+    return edge_laplacian(cotangents(P), conn.face_edges, conn.edges, conn.n_vertices)
+
+
+def poisson_rhs(
+    T: Float[Array, "F 2 2"], P: Float[Array, "F 3 2"], cot: Float[Array, "F 3"], F, n: int
+) -> Float[Array, "V 2"]:
+    """The divergence `b` of the per-face target Jacobians `T` with the cotan weights `cot / 2`."""
+    i = jnp.roll(F, -1, axis=1)  # corner c's opposite edge runs i -> j
+    j = jnp.roll(F, 1, axis=1)
+    d = jnp.roll(P, -1, axis=1) - jnp.roll(P, 1, axis=1)  # p_i - p_j, (F, 3, 2)
+    Td = T[:, None, :, 0] * d[:, :, None, 0] + T[:, None, :, 1] * d[:, :, None, 1]  # T_f d_fc
+    flux = 0.5 * cot[..., None] * Td
+    b = jnp.zeros((n, 2), dtype=P.dtype)
+    return b.at[i.ravel()].add(flux.reshape(-1, 2)).at[j.ravel()].add(-flux.reshape(-1, 2))
+
+
+def poisson_solve(
+    L: EdgeLaplacian, b: Float[Array, "V 2"], pin: Array, x0: Array, options: LinearSolver
+) -> tuple[Float[Array, "V 2"], SolveStats]:
+    """Solves `L x = b` with vertex `pin` held at 0 (the translation gauge): `(x, stats)`."""
+    return solve_pinned(L, jnp.reshape(pin, (1,)), b, x0=x0 - x0[pin], options=options)

@@ -19,7 +19,7 @@ import numpy as np
 from jaxtyping import ArrayLike, Float
 
 if TYPE_CHECKING:
-    from ._mesh import Mesh
+    from ..geometry._mesh import Mesh
 
 __all__ = [
     "blob_outline",
@@ -237,7 +237,7 @@ def mesh_from_outline(
     """
     import triangle
 
-    from ._mesh import Mesh
+    from ..geometry._mesh import Mesh
 
     outer = _as_polygon(polygon, "polygon")
     if isinstance(holes, np.ndarray) and holes.ndim == 2:

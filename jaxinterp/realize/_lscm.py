@@ -17,22 +17,19 @@ similarities) in its kernel. Pinning two vertices removes the similarities; the 
 symmetric positive definite and is done by conjugate gradients (`jaxinterp.CG`).
 """
 
+from typing import ClassVar
+
 import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
+from ..geometry._connectivity import Connectivity
+from ..geometry._laplacian import EdgeLaplacian, corner_laplacian
+from ..geometry._soup import triangle_areas
+from ..solve._host_solve import host_spd_solve
+from ..solve._linear_solve import CG, Cholesky, LinearSolver, SolveStats, default_solver, spd_solve
 from ._align import normalize_area
-from ._connectivity import Connectivity
-from ._host_solve import host_spd_solve
-from ._laplacian import EdgeLaplacian, cotangents, edge_laplacian
-from ._linear_solve import CG, Cholesky, LinearSolver, SolveStats, default_solver, spd_solve
-from ._realization import AbstractRealization
-from ._soup import triangle_areas
-
-
-def corner_laplacian(P: Float[Array, "F 3 2"], conn: Connectivity) -> EdgeLaplacian:
-    """The corner Laplace-Beltrami operator `Delta_cor` of the soup triangles `P` (Sec. 6.1.1)."""
-    return edge_laplacian(cotangents(P), conn.face_edges, conn.edges, conn.n_vertices)
+from ._base import AbstractRealization
 
 
 def boundary_area(u: Float[Array, "V 2"], conn: Connectivity) -> Float[Array, ""]:
@@ -115,6 +112,8 @@ class LSCM(AbstractRealization):
     **Arguments:** `solver`, the linear solver: `jaxinterp.Cholesky()` (the default on the CPU)
     or `jaxinterp.CG(...)` (the default elsewhere).
     """
+
+    names: ClassVar[tuple[str, ...]] = ("lscm",)
 
     solver: LinearSolver = eqx.field(default_factory=default_solver)
 

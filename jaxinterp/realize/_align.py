@@ -20,8 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from ._scale import power_of_two_scale
-from ._soup import triangle_areas
+from ..geometry._scale import power_of_two_scale
+from ..geometry._soup import triangle_areas
 
 
 def _rotate(X: Array, angle: Array) -> Array:

@@ -23,7 +23,7 @@ import time
 from typing import Any
 
 from . import _run_record
-from ._cli import (
+from ._main import (
     BLENDS,
     InputError,
     _check_exists,
@@ -129,8 +129,8 @@ def _errors(kf, keys, X, ts, F, spline):
 def _curves(out, keys, X, ts, times, F, title):
     import numpy as np
 
-    from . import _plot
-    from ._plot import _distortion
+    from ..plot import _plot
+    from ..plot._plot import _distortion
 
     fig = _plot._figure(figsize=(11.0, 3.8), layout="constrained")
     axes = fig.subplots(1, 2)
@@ -281,7 +281,7 @@ def _animate_into(
     }
     if args.resume:
         report["resumed_frames"] = done
-    from . import _plot
+    from ..plot import _plot
 
     title = f"{args.spline} keyframes, {args.blend} blending, {args.realize}"
     tmp = record.tmp

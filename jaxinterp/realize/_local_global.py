@@ -39,7 +39,7 @@ AEAP frame raise `ValueError` when traced, naming AEAP, rather than return a der
 finite differences contradict.
 """
 
-from typing import Literal
+from typing import ClassVar, Literal
 
 import equinox as eqx
 import jax
@@ -47,17 +47,24 @@ import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array, Float
 
+from ..blend._blend import affine_jacobians, singular_values, triangle_edges
+from ..geometry._connectivity import Connectivity
+from ..geometry._laplacian import (
+    EdgeLaplacian,
+    cotangents,
+    edge_laplacian,
+    poisson_rhs,
+    poisson_solve,
+    solve_pinned,
+)
+from ..geometry._soup import triangle_areas
+from ..solve._fixed_point import Anderson, FixedPointIteration, solve_fixed_point
+from ..solve._implicit import StationaryProblem, stationary_point
+from ..solve._linear_solve import LinearSolver, tight_solver
+from ..solve._options import check_integer, check_tolerance
 from ._align import normalize_area
-from ._blend import affine_jacobians, singular_values, triangle_edges
-from ._connectivity import Connectivity
-from ._fixed_point import Anderson, FixedPointIteration, solve_fixed_point
-from ._implicit import StationaryProblem, stationary_point
-from ._laplacian import EdgeLaplacian, cotangents, edge_laplacian, solve_pinned
-from ._linear_solve import LinearSolver, SolveStats, tight_solver
+from ._base import AbstractRealization
 from ._lscm import lscm
-from ._options import check_integer, check_tolerance
-from ._realization import AbstractRealization
-from ._soup import triangle_areas
 
 
 def soup_jacobians(X: Float[Array, "V 2"], P: Float[Array, "F 3 2"], F) -> Float[Array, "F 2 2"]:
@@ -86,26 +93,6 @@ def local_global_energy(
     if mode == "arap":
         return jnp.sum(A * ((s1 - 1) ** 2 + (s2 - 1) ** 2))
     return jnp.sum(A * (s1 / s2 + s2 / s1) * (jnp.sqrt(jnp.abs(s1 * s2)) - 1) ** 2)
-
-
-def poisson_rhs(
-    T: Float[Array, "F 2 2"], P: Float[Array, "F 3 2"], cot: Float[Array, "F 3"], F, n: int
-) -> Float[Array, "V 2"]:
-    """The divergence `b` of the per-face target Jacobians `T` with the cotan weights `cot / 2`."""
-    i = jnp.roll(F, -1, axis=1)  # corner c's opposite edge runs i -> j
-    j = jnp.roll(F, 1, axis=1)
-    d = jnp.roll(P, -1, axis=1) - jnp.roll(P, 1, axis=1)  # p_i - p_j, (F, 3, 2)
-    Td = T[:, None, :, 0] * d[:, :, None, 0] + T[:, None, :, 1] * d[:, :, None, 1]  # T_f d_fc
-    flux = 0.5 * cot[..., None] * Td
-    b = jnp.zeros((n, 2), dtype=P.dtype)
-    return b.at[i.ravel()].add(flux.reshape(-1, 2)).at[j.ravel()].add(-flux.reshape(-1, 2))
-
-
-def poisson_solve(
-    L: EdgeLaplacian, b: Float[Array, "V 2"], pin: Array, x0: Array, options: LinearSolver
-) -> tuple[Float[Array, "V 2"], SolveStats]:
-    """Solves `L x = b` with vertex `pin` held at 0 (the translation gauge): `(x, stats)`."""
-    return solve_pinned(L, jnp.reshape(pin, (1,)), b, x0=x0 - x0[pin], options=options)
 
 
 def _fix_gauge(X: Array, ref: Array, w: Array) -> Array:
@@ -194,6 +181,12 @@ class LocalGlobal(AbstractRealization):
     `"initial_energy"` (at the LSCM start), `"converged"`, `"lscm_cg_steps"`, and for ARAP
     `"adjoint_rtol"` (the tolerance a derivative's CG will use).
     """
+
+    names: ClassVar[tuple[str, ...]] = ("arap", "aeap")
+
+    @classmethod
+    def from_name(cls, name: str) -> "LocalGlobal":
+        return cls(mode="aeap" if name == "aeap" else "arap")
 
     mode: Literal["arap", "aeap"] = eqx.field(static=True, default="arap")
     rtol: float = 1e-9
@@ -336,13 +329,3 @@ class LocalGlobal(AbstractRealization):
             "initial_energy": initial_energy,
             "converged": converged,
         }
-
-
-def arap() -> LocalGlobal:
-    """`LocalGlobal("arap")` with default options (the string `"arap"`)."""
-    return LocalGlobal(mode="arap")
-
-
-def aeap() -> LocalGlobal:
-    """`LocalGlobal("aeap")` with default options (the string `"aeap"`)."""
-    return LocalGlobal(mode="aeap")

@@ -15,18 +15,18 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
-from . import _memory
-from ._align import _rotate, area_centroid, lumped_areas, rotation_angle
-from ._blend import Blend, check_blend, face_jacobians, singular_values
-from ._connectivity import Connectivity, connectivity
-from ._face_errors import error_if_faces
-from ._local_global import LocalGlobal
-from ._lscm import LSCM
-from ._mesh import check_pair, validate_faces
-from ._pose_kernel import blend_margin, blend_pose_jacobians, pose_angles
-from ._realization import AbstractRealization, realization
-from ._scale import working_scale
-from ._soup import soup_triangles
+from ..blend._blend import Blend, check_blend, face_jacobians, singular_values
+from ..blend._pose_kernel import blend_margin, blend_pose_jacobians, pose_angles
+from ..geometry._connectivity import Connectivity, connectivity
+from ..geometry._face_errors import error_if_faces
+from ..geometry._mesh import check_pair, validate_faces
+from ..geometry._scale import working_scale
+from ..geometry._soup import soup_triangles
+from ..realize import AbstractRealization, realization
+from ..realize._align import _rotate, area_centroid, lumped_areas, rotation_angle
+from ..realize._local_global import LocalGlobal
+from ..realize._lscm import LSCM
+from ..solve import _memory
 
 #: The weights of a call must sum to 1 to within this (absolute) tolerance.
 WEIGHT_ATOL = 1e-9
@@ -229,7 +229,7 @@ def _check_defined(pb: PoseBlend, w: np.ndarray) -> None:
 
 
 def _frame(pb: PoseBlend, w: Array):
-    from ._interpolate import Frame
+    from .._interpolate import Frame
 
     F = pb.conn.F
     s = working_scale(pb.poses, pb.poses)

@@ -35,10 +35,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ..geometry._intrinsic import edge_lengths
+from ..geometry._mesh import DEGENERATE_RTOL
+from ..geometry._scale import WORKING_EXPONENT
 from ._blend import singular_values
-from ._intrinsic import edge_lengths
-from ._mesh import DEGENERATE_RTOL
-from ._scale import WORKING_EXPONENT
 
 #: `E ln 2`: the largest `|ln|` of a blended singular value (or edge-length ratio) allowed.
 LOG_RANGE = WORKING_EXPONENT * float(np.log(2.0))

@@ -40,13 +40,20 @@ import scipy.sparse
 import scipy.sparse.linalg
 from jaxtyping import Array, ArrayLike, Float, Int
 
-from ._align import area_centroid, normalize_area
-from ._connectivity import Connectivity, connectivity
-from ._laplacian import cotangents, edge_laplacian
-from ._linear_solve import CG
-from ._lscm import lscm
-from ._mesh import DEGENERATE_RTOL, Mesh, _check_faces, _show, mesh_topology, validate_faces
-from ._soup import triangle_areas
+from ..geometry._connectivity import Connectivity, connectivity
+from ..geometry._laplacian import cotangents, edge_laplacian
+from ..geometry._mesh import (
+    DEGENERATE_RTOL,
+    Mesh,
+    _check_faces,
+    _show,
+    mesh_topology,
+    validate_faces,
+)
+from ..geometry._soup import triangle_areas
+from ..realize._align import area_centroid, normalize_area
+from ..realize._lscm import lscm
+from ..solve._linear_solve import CG
 
 __all__ = ["flatten", "flatten_file", "float64_cpu", "isometric_soup"]
 
