@@ -42,10 +42,10 @@ from jaxtyping import Array, ArrayLike, Float, Int
 
 from .blend._blend import Blend, blend_jacobians, check_blend, face_jacobians, singular_values
 from .blend._extrapolation import LOG_EDGE_QUANTITY, LOG_QUANTITY, log_face_bounds
+from .geometry import Mesh, check_pair, check_same_faces, validate_faces
 from .geometry._connectivity import Connectivity, connectivity
 from .geometry._face_errors import error_if_faces
 from .geometry._intrinsic import edge_lengths
-from .geometry._mesh import Mesh, check_pair, check_same_faces, validate_faces
 from .geometry._scale import working_scale
 from .geometry._soup import soup_triangles, triangle_areas
 from .realize import AbstractRealization, realization
@@ -207,7 +207,7 @@ class Interpolator(eqx.Module):
             )
         else:
             V0, V1, F = check_pair(np.asarray(V0), np.asarray(V1), np.asarray(F))
-        self.conn = connectivity(np.asarray(F), np.shape(V0)[0])
+        self.conn = connectivity(np.asarray(F), np.shape(V0)[0], V0)
         self.realization.check(self.conn)
         if isinstance(align, Anchors):
             n = self.conn.n_vertices

@@ -70,6 +70,20 @@ def _grid(xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return _ccw(V, faces)
 
 
+def square_cells(nx: int = 4, ny: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """A `nx` by `ny` grid of unit squares, each split in two counter-clockwise triangles along the
+    same diagonal (vertex `j (nx + 1) + i` at `(i, j)`)."""
+    x, y = np.meshgrid(np.arange(nx + 1, dtype=float), np.arange(ny + 1, dtype=float))
+    V = np.stack([x.ravel(), y.ravel()], axis=1)
+    F = []
+    for j in range(ny):
+        for i in range(nx):
+            a = j * (nx + 1) + i
+            b, c, d = a + 1, a + nx + 2, a + nx + 1
+            F += [[a, b, c], [a, c, d]]
+    return V, np.array(F)
+
+
 def grid(n: int = 6) -> tuple[np.ndarray, np.ndarray]:
     """The unit square as an `n` x `n` vertex grid: `(n - 1)**2 * 2` faces."""
     s = np.linspace(0.0, 1.0, n)

@@ -5,7 +5,7 @@ import pytest
 from conftest import data_path
 
 from jaxinterp.deform import cage_around, cauchy, cauchy_coordinates, tutte
-from jaxinterp.geometry._mesh import mesh_topology, signed_areas
+from jaxinterp.geometry import mesh_topology, signed_areas
 from jaxinterp.inputs._outline import demo_mesh, mesh_from_outline
 
 

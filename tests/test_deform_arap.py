@@ -188,7 +188,7 @@ def test_pants_constraints_flip_free_by_the_fallback():
     """`method="auto"` warns with the Local/Global flip count and returns the flip-free
     continuation: handles on target, no face below ~1/4 of its rest area, ARAP energy within
     ~5% of the (folded) ARAP minimizer's, and a stationary point of ARAP + barrier."""
-    from jaxinterp.inputs._flatten import _DistortionEnergy
+    from jaxinterp.inputs._descent import DistortionEnergy
 
     mesh = ji.load_mesh(data_path("planar", "pants.obj"))
     V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
@@ -197,10 +197,10 @@ def test_pants_constraints_flip_free_by_the_fallback():
         X = arap(V, F, h, T)
     ratio = _check_flip_free(mesh, h, T, X)
     assert ratio.min() > 0.2
-    arap_energy = _DistortionEnergy(V[F], F, len(V), arap=1.0, sd=0.0)
+    arap_energy = DistortionEnergy(V[F], F, len(V), arap=1.0, sd=0.0)
     e_min = 0.0119371  # the Local/Global minimizer's ARAP energy (with 2 flipped faces)
     assert e_min < arap_energy.value(X)[0] < 1.06 * e_min
-    energy = _DistortionEnergy(V[F], F, len(V), arap=1.0, sd=1e-2)
+    energy = DistortionEnergy(V[F], F, len(V), arap=1.0, sd=1e-2)
     E, svd = energy.value(X)
     G = energy.gradient(svd)
     G[h] = 0

@@ -8,19 +8,15 @@ from conftest import data_path
 from meshes import _grid, area_centroid, bbox_diagonal, grid, signed_areas
 
 import jaxinterp as ji
-from jaxinterp.geometry._mesh import mesh_topology
-from jaxinterp.inputs._flatten import (
-    _boundary_crossings,
-    _BoundaryBarrier,
-    _DistortionEnergy,
-    _isometric_soup_np,
-    _max_step,
+from jaxinterp.geometry import mesh_topology
+from jaxinterp.inputs._descent import (
+    DistortionEnergy,
     _reference_gradients,
     _signed_svd,
-    flatten,
-    flatten_file,
-    isometric_soup,
+    max_step,
 )
+from jaxinterp.inputs._flatten import flatten, flatten_file, isometric_soup
+from jaxinterp.inputs._injective import BoundaryBarrier, _boundary_crossings, _isometric_soup_np
 
 
 def _areas_3d(V, F):
@@ -318,11 +314,11 @@ def test_signed_svd_and_max_step(rng):
     V0, F = grid(4)
     for _ in range(5):
         D = rng.normal(size=V0.shape)
-        t, face = _max_step(V0, D, F)
+        t, face = max_step(V0, D, F)
         assert 0 < t < np.inf
         areas = signed_areas(V0 + t * D, F)
         assert abs(areas[face]) <= 1e-9 and np.all(signed_areas(V0 + 0.999 * t * D, F) > 0)
-    assert _max_step(V0, np.ones_like(V0), F) == (np.inf, -1)  # a translation collapses nothing
+    assert max_step(V0, np.ones_like(V0), F) == (np.inf, -1)  # a translation collapses nothing
 
 
 @pytest.mark.parametrize("arap, sd", [(1.0, 0.0), (0.0, 1.0), (1.0, 0.01)])
@@ -330,7 +326,7 @@ def test_distortion_energy_derivatives(arap, sd, rng):
     """The gradient matches finite differences, and so does the Hessian where it needs no
     projection (every face stretched, so the twist eigenvalue is positive)."""
     V, F = grid(3)
-    energy = _DistortionEnergy(V[F], F, len(V), arap=arap, sd=sd)
+    energy = DistortionEnergy(V[F], F, len(V), arap=arap, sd=sd)
     X = 1.6 * V @ np.array([[0.8, -0.6], [0.6, 0.8]]).T + 0.03 * rng.normal(size=V.shape)
     E, svd = energy.value(X)
     G = energy.gradient(svd).ravel()
@@ -359,10 +355,10 @@ def test_boundary_crossings_and_barrier(rng):
     # the barrier: zero when far, its gradient by finite differences when near
     V, F = grid(4)
     outer = mesh_topology(F, len(V), V).boundary_loops[0]
-    inner = _DistortionEnergy(V[F], F, len(V), arap=0.0, sd=1.0)
-    energy = _BoundaryBarrier(inner, np.asarray(outer), eps=0.5, weight=0.1)
+    inner = DistortionEnergy(V[F], F, len(V), arap=0.0, sd=1.0)
+    energy = BoundaryBarrier(inner, np.asarray(outer), eps=0.5, weight=0.1)
     assert energy.value(V)[0] > 0  # opposite sides of the small grid are within eps
-    far = _BoundaryBarrier(inner, np.asarray(outer), eps=0.05, weight=0.1)
+    far = BoundaryBarrier(inner, np.asarray(outer), eps=0.05, weight=0.1)
     assert far.value(V)[0] == inner.value(V)[0]
     X = V + 0.01 * rng.normal(size=V.shape)
     E, cache = energy.value(X)

@@ -5,25 +5,13 @@ import pathlib
 import numpy as np
 import pytest
 from conftest import data_path
+from meshes import square_cells as grid
 
-from jaxinterp.geometry._mesh import Mesh, check_pair, check_same_faces, mesh_topology, signed_areas
+from jaxinterp.geometry import Mesh, check_pair, check_same_faces, mesh_topology, signed_areas
 from jaxinterp.inputs._io import MeshFormatError, load_mesh, load_mesh_raw, save_mesh
 
 # ------------------------------------------------------------------------------------------------
 # Local helpers
-
-
-def grid(nx: int = 4, ny: int = 3) -> tuple[np.ndarray, np.ndarray]:
-    """A `nx` by `ny` grid of squares, each split in two counter-clockwise triangles."""
-    x, y = np.meshgrid(np.arange(nx + 1, dtype=float), np.arange(ny + 1, dtype=float))
-    V = np.stack([x.ravel(), y.ravel()], axis=1)
-    F = []
-    for j in range(ny):
-        for i in range(nx):
-            a = j * (nx + 1) + i
-            b, c, d = a + 1, a + nx + 2, a + nx + 1
-            F += [[a, b, c], [a, c, d]]
-    return V, np.array(F)
 
 
 def noisy_grid(rng) -> tuple[np.ndarray, np.ndarray]:

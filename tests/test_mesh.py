@@ -4,8 +4,9 @@ import re
 
 import numpy as np
 import pytest
+from meshes import square_cells as grid
 
-from jaxinterp.geometry._mesh import (
+from jaxinterp.geometry import (
     Mesh,
     MeshTopology,
     check_pair,
@@ -18,19 +19,6 @@ from jaxinterp.geometry._mesh import (
 
 # ------------------------------------------------------------------------------------------------
 # Local mesh builders
-
-
-def grid(nx: int = 4, ny: int = 3) -> tuple[np.ndarray, np.ndarray]:
-    """A `nx` by `ny` grid of squares, each split in two counter-clockwise triangles."""
-    x, y = np.meshgrid(np.arange(nx + 1, dtype=float), np.arange(ny + 1, dtype=float))
-    V = np.stack([x.ravel(), y.ravel()], axis=1)
-    F = []
-    for j in range(ny):
-        for i in range(nx):
-            a = j * (nx + 1) + i
-            b, c, d = a + 1, a + nx + 2, a + nx + 1
-            F += [[a, b, c], [a, c, d]]
-    return V, np.array(F)
 
 
 def annulus(n: int = 12, rings: int = 2, r0: float = 1.0, r1: float = 2.0):
@@ -369,7 +357,7 @@ def test_topology_of_an_annulus():
 
 def test_topology_loops_by_length_without_vertices():
     V, F = annulus(n=12, rings=1)
-    # Without V, loops are ordered longest first, then by their first vertex.
+    # Without V, loops are in the stand-in order: most vertices first, then by their first vertex.
     topo = mesh_topology(F, len(V))
     assert [int(loop[0]) for loop in topo.boundary_loops] == [0, 12]
     # A 3 by 3 grid without its middle square: the outer loop (12) is longer than the hole (4).
@@ -380,6 +368,38 @@ def test_topology_loops_by_length_without_vertices():
     assert [len(loop) for loop in topo.boundary_loops] == [12, 4]
     np.testing.assert_array_equal(topo.boundary_loops[1], [5, 9, 10, 6])  # clockwise
     assert loop_area(V, topo.boundary_loops[1]) == pytest.approx(-1.0)
+
+
+def star_hole_mesh() -> tuple[np.ndarray, np.ndarray]:
+    """A 4-point square with a thin 8-armed star hole of 64 points: the hole's loop is the longer
+    one (64 vertices against 4), the square's the one enclosing the larger area."""
+    from jaxinterp.inputs import mesh_from_outline, star_outline
+
+    square = np.array([[-2.0, -2.0], [2.0, -2.0], [2.0, 2.0], [-2.0, 2.0]])
+    mesh = mesh_from_outline(square, [0.5 * star_outline(8, 0.2, 64)], quality=False, max_area=100)
+    return np.asarray(mesh.vertices), np.asarray(mesh.faces)
+
+
+def test_outer_loop_is_the_largest_area_not_the_longest_loop():
+    import jaxinterp as ji
+    from jaxinterp.geometry import connectivity
+
+    V, F = star_hole_mesh()
+    topo = mesh_topology(F, len(V), V=V)
+    check_topology(V, F, topo)
+    outer, hole = topo.boundary_loops
+    assert (len(outer), len(hole)) == (4, 64)  # the two rules disagree on this mesh
+    assert loop_area(V, outer) == pytest.approx(16.0)  # the square, counter-clockwise
+    assert loop_area(V, hole) < 0
+    np.testing.assert_array_equal(Mesh(V, F).topology.boundary_loops[0], outer)
+    # The frame's connectivity follows the same rule when the source is known...
+    for conn in (connectivity(F, len(V), V), ji.Interpolator(V, 1.5 * V, F).conn):
+        np.testing.assert_array_equal(np.asarray(conn.outer_loop), outer)
+        assert set(np.asarray(conn.pins).tolist()) <= set(outer.tolist())
+        np.testing.assert_array_equal(np.asarray(conn.boundary)[:4], outer)
+    # ... and without positions the loops are in the stand-in order, most vertices first.
+    assert [len(loop) for loop in mesh_topology(F, len(V)).boundary_loops] == [64, 4]
+    assert np.asarray(connectivity(F, len(V)).outer_loop).shape == (64,)
 
 
 def test_topology_of_a_clockwise_mesh_after_validation():

@@ -3,17 +3,11 @@
 import numpy as np
 import pytest
 
-from jaxinterp.geometry._mesh import Mesh, signed_areas
-from jaxinterp.inputs._outline import (
-    _first_crossing,
-    _polygon_area,
-    _polygon_centroid,
-    blob_outline,
-    demo_mesh,
-    figure_outline,
-    mesh_from_outline,
-    star_outline,
-)
+from jaxinterp.geometry import Mesh, signed_areas
+from jaxinterp.geometry._topology import polygon_area
+from jaxinterp.inputs._outline import demo_mesh, mesh_from_outline
+from jaxinterp.inputs._polygon import first_crossing, polygon_centroid
+from jaxinterp.inputs._shapes import blob_outline, figure_outline, star_outline
 
 OUTLINES = {"figure": figure_outline, "star": star_outline, "blob": blob_outline}
 SQUARE = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
@@ -32,9 +26,9 @@ def test_outline_is_simple_ccw_centred_area_pi(name, n):
     if n is not None:
         assert P.shape == (n, 2)
     assert P.dtype == np.float64
-    assert _first_crossing([P]) is None
-    np.testing.assert_allclose(_polygon_area(P), np.pi, rtol=1e-12)
-    np.testing.assert_allclose(_polygon_centroid(P), 0.0, atol=1e-12)
+    assert first_crossing([P]) is None
+    np.testing.assert_allclose(polygon_area(P), np.pi, rtol=1e-12)
+    np.testing.assert_allclose(polygon_centroid(P), 0.0, atol=1e-12)
 
 
 @pytest.mark.parametrize("name", sorted(OUTLINES))
@@ -95,8 +89,8 @@ def test_square_with_square_hole():
         np.testing.assert_allclose(areas.sum(), 4.0 - 1.0, rtol=1e-12)
         loops = mesh.topology.boundary_loops
         assert len(loops) == 2
-        np.testing.assert_allclose(_polygon_area(mesh.vertices[loops[0]]), 4.0, rtol=1e-12)
-        np.testing.assert_allclose(_polygon_area(mesh.vertices[loops[1]]), -1.0, rtol=1e-12)
+        np.testing.assert_allclose(polygon_area(mesh.vertices[loops[0]]), 4.0, rtol=1e-12)
+        np.testing.assert_allclose(polygon_area(mesh.vertices[loops[1]]), -1.0, rtol=1e-12)
         # no face inside the hole
         centroids = mesh.vertices[mesh.faces].mean(axis=1)
         assert not np.any(np.all((centroids > 0.5) & (centroids < 1.5), axis=1))

@@ -129,10 +129,9 @@ def _errors(kf, keys, X, ts, F, spline):
 def _curves(out, keys, X, ts, times, F, title):
     import numpy as np
 
-    from ..plot import _plot
-    from ..plot._plot import _distortion
+    from ..plot._common import distortion as _distortion, figure
 
-    fig = _plot._figure(figsize=(11.0, 3.8), layout="constrained")
+    fig = figure(figsize=(11.0, 3.8), layout="constrained")
     axes = fig.subplots(1, 2)
     lK, lD = [], []
     for Vt in X:
@@ -281,12 +280,13 @@ def _animate_into(
     }
     if args.resume:
         report["resumed_frames"] = done
-    from ..plot import _plot
+    from .. import plot as _plot
+    from ..plot._common import figure
 
     title = f"{args.spline} keyframes, {args.blend} blending, {args.realize}"
     tmp = record.tmp
     if figures:
-        fig = _plot._figure(figsize=(13.0, 4.2), layout="constrained")
+        fig = figure(figsize=(13.0, 4.2), layout="constrained")
         axes = fig.subplots(1, 3)
         _plot.frame_errors(X[mid], F, None, ax=axes[0], texture_from=keys[0], title="texture")
         for ax, E, name in ((axes[1], K, "|K_err|"), (axes[2], D, "|D_err|")):

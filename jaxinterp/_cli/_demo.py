@@ -151,7 +151,8 @@ def _write_figures(
     at `t = 0.5`, and the curves `log K(t)`, `log D(t)` of selected faces; one row per method in
     the last two. Returns the files written, relative to `out`."""
     from ..blend._distortion import distortion_error
-    from ..plot._plot import _figure, comparison_grid, distortion_curves, error_histograms
+    from ..plot import comparison_grid, distortion_curves, error_histograms
+    from ..plot._common import figure as _figure
 
     names = list(frames_of)
     at_half = {tuple(name.split("_", 1)): X[mid] for name, X in frames_of.items()}
@@ -302,7 +303,7 @@ def run_demo(
                 for name, X in frames_of.items()
             }
             vmax = max(float(np.max(np.abs(e[:n_frames]))) for e in errors.values()) or 1.0
-            from ..plot._plot import save_animation
+            from ..plot import save_animation
 
             for name, X in frames_of.items():
                 folder = out / "frames" / name

@@ -549,7 +549,7 @@ def _frame_writer(record, frame_names, X, F_file, what: str):
 def _write_animation(record, name, X, F, K, D, V0, titles, args) -> None:
     """The run's animation `name`, coloured as `--color` says (|D_err|, |K_err| on the run's
     scale, `_color_max`; the checkerboard of `V0`; nothing), written and recorded."""
-    from ..plot import _plot
+    from .. import plot as _plot
 
     values = {"D": D, "K": K}.get(args.color)
     _plot.save_animation(
@@ -682,12 +682,13 @@ def _interpolate_into(
 
 
 def _write_figures(record, V0, V1, F, X, ts, K, D, mid, args) -> None:
-    from ..plot import _plot
+    from .. import plot as _plot
+    from ..plot._common import figure
 
     out = record.tmp
 
     t = ts[mid]
-    fig = _plot._figure(figsize=(13.0, 4.2), layout="constrained")
+    fig = figure(figsize=(13.0, 4.2), layout="constrained")
     axes = fig.subplots(1, 3)
     _plot.frame_errors(X[mid], F, None, ax=axes[0], texture_from=V0, title=f"texture, t = {t:.3g}")
     for ax, E, name in ((axes[1], K, "|K_err|"), (axes[2], D, "|D_err|")):

@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int
 
+from ..geometry._intrinsic import safe_sqrt
 from ..geometry._scale import power_of_two_scale
 
 Blend: TypeAlias = Literal["log", "linear", "sqrt"]
@@ -42,12 +43,6 @@ def check_blend(blend: str) -> Blend:
     if blend not in BLENDS:
         raise ValueError(f"blend must be one of {BLENDS}, got {blend!r}")
     return blend  # type: ignore[return-value]
-
-
-def _safe_sqrt(x2: Array) -> Array:
-    """`sqrt(x2)` with a zero (not NaN) gradient at `x2 = 0`."""
-    positive = x2 > 0
-    return jnp.where(positive, jnp.sqrt(jnp.where(positive, x2, 1.0)), 0.0)
 
 
 def _binomial(t: Array, k: int) -> Array:
@@ -68,7 +63,7 @@ def _power_blend(m: Array, x2: Array, t: Array) -> tuple[Array, Array]:
     free of cancellation; for `x -> 0` the series `g = m^(t-1) sum_k C(t, 2k+1) x^(2k)`.
     """
     small = x2 < _SERIES_X2
-    x = _safe_sqrt(jnp.where(small, 0.25, x2))  # the closed-form branch never sees x = 0
+    x = safe_sqrt(jnp.where(small, 0.25, x2))  # the closed-form branch never sees x = 0
     mt = m**t
     log_ratio = 2 * jnp.arctanh(x)  # log(s1 / s2)
     s2t = mt * jnp.exp(t * jnp.log1p(-x))
@@ -76,7 +71,7 @@ def _power_blend(m: Array, x2: Array, t: Array) -> tuple[Array, Array]:
     g_series = mt / m * (t + _binomial(t, 3) * x2 + _binomial(t, 5) * x2**2)
     g = jnp.where(small, g_series, g_exact)
     # p is even in x; the safe sqrt gives it the right (zero) derivative in |b| at x = 0.
-    xs = _safe_sqrt(x2)
+    xs = safe_sqrt(x2)
     p = 0.5 * mt * (jnp.exp(t * jnp.log1p(xs)) + jnp.exp(t * jnp.log1p(-xs)))
     return p, g
 
@@ -101,7 +96,7 @@ def _jacobian_spectral(m: Array, d2: Array, t: Array, blend: Blend) -> tuple[Arr
     if blend == "sqrt":  # Eq. (14): f(s) = (1 - t) + t s, exactly affine
         return (1 - t) + t * m, jnp.broadcast_to(t, m.shape)
     # Eq. (13): f(s) = sqrt((1 - t) + t s^2); f1 - f2 = t (s1^2 - s2^2) / (f1 + f2).
-    d = _safe_sqrt(d2)
+    d = safe_sqrt(d2)
     f1 = jnp.sqrt((1 - t) + t * (m + d) ** 2)
     f2 = jnp.sqrt((1 - t) + t * (m - d) ** 2)
     return (f1 + f2) / 2, 2 * t * m / (f1 + f2)
@@ -115,7 +110,7 @@ def _metric_spectral(mu: Array, delta2: Array, t: Array, blend: Blend) -> tuple[
         return (1 - t) + t * mu, jnp.broadcast_to(t, mu.shape)
     # ((1 - t) + t sqrt(lambda))^2; with r_i = sqrt(lambda_i):
     # h1 - h2 = t (r1 - r2) (2 (1 - t) + t (r1 + r2)), r1 - r2 = (lambda1 - lambda2) / (r1 + r2).
-    delta = _safe_sqrt(delta2)
+    delta = safe_sqrt(delta2)
     r1 = jnp.sqrt(mu + delta)
     r2 = jnp.sqrt(mu - delta)
     h1 = ((1 - t) + t * r1) ** 2
@@ -303,7 +298,7 @@ def singular_values(J: Float[ArrayLike, "*F 2 2"]) -> tuple[Float[Array, "*F"], 
     J = jnp.asarray(J)
     a = jnp.hypot(J[..., 0, 0] + J[..., 1, 1], J[..., 1, 0] - J[..., 0, 1]) / 2
     b2 = ((J[..., 0, 0] - J[..., 1, 1]) ** 2 + (J[..., 1, 0] + J[..., 0, 1]) ** 2) / 4
-    b = _safe_sqrt(b2)
+    b = safe_sqrt(b2)
     return a + b, a - b
 
 

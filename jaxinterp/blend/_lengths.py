@@ -26,7 +26,7 @@ from ..geometry._intrinsic import (
     face_lengths,
     triangle_inequality,
 )
-from ..geometry._mesh import mesh_topology
+from ..geometry._topology import mesh_topology
 from ._blend import Blend, blend_edge_lengths, check_blend
 
 

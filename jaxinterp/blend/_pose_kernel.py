@@ -41,15 +41,11 @@ poses the total rotation `theta` of the `Centroid` rule.
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
+from ..geometry._intrinsic import safe_sqrt
 from ._blend import Blend, check_blend
 
 #: Below this squared argument the series branches are used (truncation error below 1e-24).
 _SERIES = 1e-6
-
-
-def _safe_sqrt(x2: Array) -> Array:
-    positive = x2 > 0
-    return jnp.where(positive, jnp.sqrt(jnp.where(positive, x2, 1.0)), 0.0)
 
 
 def _atanh_over(x2: Array) -> Array:
@@ -143,7 +139,7 @@ def blend_pose_jacobians(
         p, q_re, q_im = wsum(am), wsum(s_re), wsum(s_im)
     else:  # the metric g = S^2: g z = (p^2 + |s|^2) z + 2 p s conj(z); its square root
         P, Q_re, Q_im = wsum(a2 + s_re**2 + s_im**2), wsum(2 * am * s_re), wsum(2 * am * s_im)
-        r = _safe_sqrt(P**2 - Q_re**2 - Q_im**2)
+        r = safe_sqrt(P**2 - Q_re**2 - Q_im**2)
         n = jnp.sqrt(2 * (P + r))
         p, q_re, q_im = (P + r) / n, Q_re / n, Q_im / n
     th = wsum(theta)

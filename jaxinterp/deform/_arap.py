@@ -22,9 +22,9 @@ import scipy.sparse
 import scipy.sparse.linalg
 from jaxtyping import ArrayLike, Float, Int
 
-__all__ = ["arap"]
+from ..geometry._messages import SHOW, show
 
-_SHOW = 5
+__all__ = ["arap"]
 
 METHODS = ("auto", "local-global", "injective")
 
@@ -39,13 +39,6 @@ FINAL_ITER, FINAL_RTOL = 200, 1e-9
 #: The continuation gives up when its step falls below this fraction of the way, or after
 #: `MAX_PATH_STEPS` steps.
 MIN_STEP, MAX_PATH_STEPS = 1e-7, 2000
-
-
-def _show(indices) -> str:
-    indices = np.asarray(indices).reshape(-1)
-    shown = ", ".join(str(int(i)) for i in indices[:_SHOW])
-    more = f", ...] ({indices.size} in total)" if indices.size > _SHOW else "]"
-    return f"[{shown}{more}"
 
 
 def _check_handles(handles, targets, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -63,20 +56,20 @@ def _check_handles(handles, targets, n: int) -> tuple[np.ndarray, np.ndarray]:
     out = np.flatnonzero((h < 0) | (h >= n))
     if out.size:
         raise ValueError(
-            f"{out.size} handle(s) out of range [0, {n}): entries {_show(out)} (e.g. handle "
+            f"{out.size} handle(s) out of range [0, {n}): entries {show(out)} (e.g. handle "
             f"{int(h[out[0]])})"
         )
     uniq, counts = np.unique(h, return_counts=True)
     if np.any(counts > 1):
         raise ValueError(
-            f"duplicate handles: vertices {_show(uniq[counts > 1])} appear more than once"
+            f"duplicate handles: vertices {show(uniq[counts > 1])} appear more than once"
         )
     T = np.asarray(targets, dtype=np.float64)
     if T.shape != (h.size, 2):
         raise ValueError(f"`targets` must have shape (n_handles, 2) = ({h.size}, 2), got {T.shape}")
     bad = np.flatnonzero(~np.all(np.isfinite(T), axis=1))
     if bad.size:
-        raise ValueError(f"`targets` has NaN or Inf entries at rows {_show(bad)}")
+        raise ValueError(f"`targets` has NaN or Inf entries at rows {show(bad)}")
     return h, T
 
 
@@ -96,7 +89,7 @@ def _local(X, P, F, cot):
 
 def _cotan_laplacian(V: np.ndarray, F: np.ndarray) -> tuple[scipy.sparse.csr_matrix, np.ndarray]:
     """The cotan Laplacian `L` (positive semi-definite, `L = -igl.cotmatrix`) and the cotangents
-    `(F, 3)` of the rest mesh (NumPy, the formula of `jaxinterp._laplacian.cotangents`)."""
+    `(F, 3)` of the rest mesh (NumPy, the formula of `jaxinterp.geometry._laplacian.cotangents`)."""
     P = V[F]
     u = np.roll(P, -1, axis=1) - P
     v = np.roll(P, 1, axis=1) - P
@@ -143,27 +136,28 @@ def _flip_free(
     V: np.ndarray, F: np.ndarray, h: np.ndarray, T: np.ndarray, barrier: float
 ) -> np.ndarray:
     """The flip-free continuation from the rest pose `V` to the handle targets (see `arap`)."""
-    from ..inputs._flatten import _STEP_FRACTION, _descend, _DistortionEnergy, _max_step, _signed
+    from ..geometry._mesh import signed_areas
+    from ..inputs._descent import STEP_FRACTION, DistortionEnergy, descend, max_step
 
     n = V.shape[0]
-    energy = _DistortionEnergy(V[F], F, n, arap=1.0, sd=barrier)
+    energy = DistortionEnergy(V[F], F, n, arap=1.0, sd=barrier)
     fixed = (2 * h[:, None] + np.arange(2)).ravel()  # handle h[k]'s (x, y)
     free = np.setdiff1d(np.arange(2 * n), fixed)
     T0 = V[h]
     X = V.copy()
-    state = _descend(energy, X, free, fixed, max_iter=0, rtol=PATH_RTOL)  # the factor at rest
+    state = descend(energy, X, free, fixed, max_iter=0, rtol=PATH_RTOL)  # the factor at rest
     s, ds, steps, last_face = 0.0, FIRST_STEP, 0, -1
     while s < 1.0:
         if ds < MIN_STEP or steps >= MAX_PATH_STEPS:
-            _stuck(X, V, F, h, T, s, steps, last_face, _signed)
+            _stuck(X, V, F, h, T, s, steps, last_face, signed_areas)
         step = min(ds, 1.0 - s)
         # predictor: the handles a step further, the free vertices by the linearized equilibrium
         d = np.zeros(2 * n)
         d[fixed] = (T0 + (s + step) * (T - T0) - X[h]).ravel()
         d[free] = -state.lu.solve(state.H_fh @ d[fixed])
         D = d.reshape(n, 2)
-        t, face = _max_step(X, D, F)
-        alpha = min(1.0, _STEP_FRACTION * t)
+        t, face = max_step(X, D, F)
+        alpha = min(1.0, STEP_FRACTION * t)
         if alpha == 1.0:
             s = 1.0 if step == 1.0 - s else s + step
             ds = 2.0 * step
@@ -173,7 +167,7 @@ def _flip_free(
         X[h] = T if s == 1.0 else T0 + s * (T - T0)
         # corrector: Newton on ARAP + barrier with the handles held
         final = s == 1.0
-        state = _descend(
+        state = descend(
             energy,
             X,
             free,
@@ -188,7 +182,7 @@ def _flip_free(
 
 def _stuck(X, V, F, h, T, s, steps, face, signed_areas) -> None:
     ratio = signed_areas(X, F) / signed_areas(V, F)
-    worst = np.argsort(ratio)[:_SHOW]
+    worst = np.argsort(ratio)[:SHOW]
     if face >= 0:
         held = [int(v) for v in F[face] if v in set(h.tolist())]
         where = (
@@ -202,7 +196,7 @@ def _stuck(X, V, F, h, T, s, steps, face, signed_areas) -> None:
         f"arap: the handle targets fold the mesh, and no flip-free deformation was found: the "
         f"flip-free continuation got stuck {100 * s:.4g}% of the way from the rest pose to the "
         f"targets after {steps} steps (the handles cannot move further without collapsing a "
-        f"face): {where}; the most compressed faces are {_show(worst)} (area ratios "
+        f"face): {where}; the most compressed faces are {show(worst)} (area ratios "
         f"{', '.join(f'{r:.3g}' for r in ratio[worst])}). The targets may admit no flip-free "
         "deformation (e.g. a handle pulled out of a region whose boundary is held), or the "
         "straight handle paths pass through a fold"
@@ -234,7 +228,7 @@ def arap(
     et al. 2005 and Sorkine & Alexa 2007 with positional handles), by Local/Global iteration:
 
     - local step: `R_f` the closest rotation to the Jacobian of `V -> X` on face `f`
-      (`jaxinterp._local_global.local_step(J, "arap")`, the complex form `a / |a|`);
+      (`jaxinterp.realize._local_global.local_step(J, "arap")`, the complex form `a / |a|`);
     - global step: the cotan Laplacian of `V` with the handle vertices held,
       `L_ff X_f = b_f - L_fh targets`, `b` the divergence of the rotations
       (`poisson_rhs`), by a sparse LU factorization (`scipy.sparse.linalg.splu`) made once.
@@ -392,7 +386,7 @@ def arap(
     if not flipped.size or method == "local-global":
         return _check_flips(X, F, signed_areas)
     warnings.warn(
-        f"arap: the ARAP minimizer flips {flipped.size} face(s) (faces {_show(flipped)}); "
+        f"arap: the ARAP minimizer flips {flipped.size} face(s) (faces {show(flipped)}); "
         f"falling back to the flip-free continuation (ARAP + {barrier:g} x symmetric Dirichlet, "
         "handles moved from the rest pose to the targets with a flip-preventing line search)",
         UserWarning,
@@ -407,6 +401,6 @@ def _check_flips(X: np.ndarray, F: np.ndarray, signed_areas) -> np.ndarray:
     if bad.size:
         raise ValueError(
             f"arap: the handle targets fold the mesh: {bad.size} face(s) flipped or collapsed in "
-            f"the deformation (signed area <= 0): faces {_show(bad)}"
+            f"the deformation (signed area <= 0): faces {show(bad)}"
         )
     return X

@@ -8,21 +8,18 @@ it is not on the differentiable path.
 import numpy as np
 from jaxtyping import ArrayLike, Complex, Float, Int
 
+from ..geometry._messages import show
+
 __all__ = ["cage_around", "cauchy", "cauchy_coordinates"]
 
-_SHOW = 5
 #: A point closer than this times the cage's diameter to one of its edges counts as on the cage.
 _ON_CAGE_RTOL = 1e-12
 
 
-def _show(indices: np.ndarray) -> str:
-    shown = ", ".join(str(int(i)) for i in indices[:_SHOW])
-    return f"[{shown}{', ...' if indices.size > _SHOW else ''}]"
-
-
 def _check_cage(cage: ArrayLike, name: str) -> Float[np.ndarray, "n 2"]:
     """A simple polygon `(n, 2)`, `n >= 3`, finite, no repeated points, not self-intersecting."""
-    from ..inputs._outline import _first_crossing, _polygon_area
+    from ..geometry._topology import polygon_area
+    from ..inputs._polygon import first_crossing
 
     C = np.asarray(cage, dtype=np.float64)
     if C.ndim != 2 or C.shape[1] != 2:
@@ -35,11 +32,11 @@ def _check_cage(cage: ArrayLike, name: str) -> Float[np.ndarray, "n 2"]:
     if np.any(lengths == 0):
         k = int(np.flatnonzero(lengths == 0)[0])
         raise ValueError(f"`{name}` repeats a vertex: vertices {k} and {(k + 1) % len(C)} coincide")
-    crossing = _first_crossing([C])
+    crossing = first_crossing([C])
     if crossing is not None:
         _, a, _, b = crossing
         raise ValueError(f"`{name}` is not a simple polygon: its edges {a} and {b} touch or cross")
-    if _polygon_area(C) == 0:
+    if polygon_area(C) == 0:
         raise ValueError(f"`{name}` has zero area")
     return C
 
@@ -98,7 +95,7 @@ def cauchy_coordinates(
     self-intersecting, zero area), or when points are outside the cage or on it (within
     `1e-12` times its diameter), with their count and first indices.
     """
-    from ..inputs._outline import _polygon_area
+    from ..geometry._topology import polygon_area
 
     C = _check_cage(cage, "cage")
     X = np.asarray(points, dtype=np.float64)
@@ -106,8 +103,8 @@ def cauchy_coordinates(
         raise ValueError(f"`points` must have shape (m, 2), got {X.shape}")
     if not np.all(np.isfinite(X)):
         bad = np.flatnonzero(~np.all(np.isfinite(X), axis=1))
-        raise ValueError(f"`points` has non-finite coordinates at points {_show(bad)}")
-    reverse = _polygon_area(C) < 0
+        raise ValueError(f"`points` has non-finite coordinates at points {show(bad)}")
+    reverse = polygon_area(C) < 0
     if reverse:
         C = C[::-1]
 
@@ -117,7 +114,7 @@ def cauchy_coordinates(
         bad = np.flatnonzero(on)
         raise ValueError(
             f"{bad.size} point(s) lie on the cage (Cauchy coordinates are singular there): "
-            f"points {_show(bad)}"
+            f"points {show(bad)}"
         )
 
     w = C[:, 0] + 1j * C[:, 1]
@@ -129,7 +126,7 @@ def cauchy_coordinates(
         bad = np.flatnonzero(outside)
         raise ValueError(
             f"{bad.size} point(s) lie outside the cage (Cauchy coordinates are for points "
-            f"strictly inside): points {_show(bad)}"
+            f"strictly inside): points {show(bad)}"
         )
 
     B = w[None, :] - z[:, None]
@@ -194,7 +191,7 @@ def cauchy(
         if bad.size:
             raise ValueError(
                 f"cauchy: the deformation flips or collapses {bad.size} face(s) (signed area "
-                f"changes sign or becomes 0): faces {_show(bad)}; move the cage less"
+                f"changes sign or becomes 0): faces {show(bad)}; move the cage less"
             )
     return U
 

@@ -9,9 +9,9 @@ import scipy.sparse
 import scipy.sparse.linalg
 from jaxtyping import ArrayLike, Float, Int
 
-__all__ = ["tutte"]
+from ..geometry._messages import show
 
-_SHOW = 5
+__all__ = ["tutte"]
 
 
 def tutte(
@@ -58,7 +58,8 @@ def tutte(
     has flipped or collapsed faces (signed area `<= 0`, which only rounding can cause), with their
     count and first indices.
     """
-    from ..geometry._mesh import mesh_topology, signed_areas, validate_mesh
+    from ..geometry._mesh import signed_areas, validate_mesh
+    from ..geometry._topology import mesh_topology
 
     V, F = validate_mesh(np.asarray(V), np.asarray(F), name="tutte")
     if radius is not None:
@@ -109,10 +110,9 @@ def tutte(
     new_areas = signed_areas(U, F)
     bad = np.flatnonzero(new_areas <= 0)
     if bad.size:
-        shown = ", ".join(str(int(f)) for f in bad[:_SHOW])
         raise ValueError(
             f"tutte: the embedding has {bad.size} flipped or collapsed face(s) (signed area <= 0): "
-            f"faces [{shown}{', ...' if bad.size > _SHOW else ''}]: faces too small relative to "
+            f"faces {show(bad)}: faces too small relative to "
             "the circle collapse in floating point"
         )
     return U

@@ -6,6 +6,7 @@ The first stage of the pipeline (`geometry -> blend -> realize -> frame`); it de
 `jaxinterp.solve`.
 """
 
+from ._combinatorics import validate_faces as validate_faces
 from ._connectivity import Connectivity as Connectivity, connectivity as connectivity
 from ._intrinsic import (
     corner_angles as corner_angles,
@@ -19,12 +20,10 @@ from ._laplacian import (
 )
 from ._mesh import (
     Mesh as Mesh,
-    MeshTopology as MeshTopology,
     check_pair as check_pair,
     check_same_faces as check_same_faces,
-    mesh_topology as mesh_topology,
     signed_areas as signed_areas,
-    validate_faces as validate_faces,
     validate_mesh as validate_mesh,
 )
 from ._soup import soup_triangles as soup_triangles
+from ._topology import MeshTopology as MeshTopology, mesh_topology as mesh_topology

@@ -1,18 +1,20 @@
 """The static, integer part of a mesh as JAX arrays: faces, edges, boundary and pins.
 
-Computed once per mesh in NumPy (`jaxinterp.mesh_topology`) and kept apart from the
-differentiable geometry. The arrays are pytree leaves, not constants closed over by `jit`
-(DESIGN.md, pitfall 9): the same compiled frame function serves every mesh of the same size.
+Computed once per mesh in NumPy from its `jaxinterp.MeshTopology` and kept apart from the
+differentiable geometry. The arrays are pytree leaves, not constants closed over by `jit`: a
+constant would be baked into the compiled program, so every mesh would compile its own; as
+leaves, the same compiled frame function serves every mesh of the same size.
 """
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.sparse
 import scipy.sparse.csgraph
-from jaxtyping import Array, Int
+from jaxtyping import Array, ArrayLike, Float, Int
 
-from ._mesh import mesh_topology
+from ._topology import MeshTopology, mesh_topology
 
 
 class Connectivity(eqx.Module):
@@ -24,7 +26,8 @@ class Connectivity(eqx.Module):
     - `edges` `(E, 2)`, `face_edges` `(F, 3)`: edges, and the edge opposite each corner.
     - `boundary` `(B,)`: the boundary vertices of all loops; `boundary_next`, `boundary_prev`
       `(B,)`: their successors and predecessors along their loop (mesh on the left).
-    - `outer_loop` `(B0,)`: the outer boundary loop, counter-clockwise.
+    - `outer_loop` `(B0,)`: the outer boundary loop, counter-clockwise (the rule of
+      `jaxinterp.geometry._topology`: the largest enclosed area).
     - `pins` `(2,)`: two vertices half a loop apart on the outer loop (LSCM's pinned pair).
     - `face_parent` `(F,)`: a spanning tree of the face adjacency (breadth first from face 0);
       the root's parent is `F`, a sentinel.
@@ -51,20 +54,31 @@ class Connectivity(eqx.Module):
         return self.edges.shape[0]
 
 
-def connectivity(F: np.ndarray, n_vertices: int) -> Connectivity:
-    """Builds the `Connectivity` of validated, counter-clockwise faces `F`.
+def connectivity(
+    F: np.ndarray, n_vertices: int, V: Float[ArrayLike, "V 2"] | None = None
+) -> Connectivity:
+    """Builds the `Connectivity` of validated, counter-clockwise faces `F` `(F, 3)`.
 
-    It depends on `F` alone, so that a traced and a concrete source give the same computation.
-    The outer loop is the longest boundary loop (by vertex count); the pins are its first vertex
+    The outer loop is the one `mesh_topology(F, n_vertices, V)` puts first: the largest enclosed
+    area in the source positions `V` `(V, 2)`, when they are given and known (not traced under a
+    JAX transformation), else the stand-in order (most vertices). The pins are its first vertex
     and the one halfway along it.
     """
-    topo = mesh_topology(F, n_vertices)
+    known = V is not None and not isinstance(V, jax.core.Tracer)
+    topo = mesh_topology(F, n_vertices, V=np.asarray(V) if known else None)
+    return from_topology(F, topo)
+
+
+def from_topology(F: np.ndarray, topo: MeshTopology) -> Connectivity:
+    """The `Connectivity` of faces `F` `(F, 3)` and their `MeshTopology` (`mesh_topology(F, ...)`):
+    its leaves are the topology's arrays as JAX int32 arrays, the boundary loops concatenated in
+    the topology's order (outer loop first)."""
     loops = [np.asarray(loop) for loop in topo.boundary_loops]
     nxt = [np.roll(loop, -1) for loop in loops]
     prv = [np.roll(loop, 1) for loop in loops]
-    outer = max(loops, key=len)
+    outer = loops[0]
     a, b = outer[0], outer[len(outer) // 2]
-    parent = _face_tree(topo.edge_faces, F.shape[0])
+    parent = _face_tree(topo.edge_faces, topo.n_faces)
     as_int = lambda x: jnp.asarray(np.asarray(x, dtype=np.int32))
     return Connectivity(
         F=as_int(F),
@@ -76,7 +90,7 @@ def connectivity(F: np.ndarray, n_vertices: int) -> Connectivity:
         outer_loop=as_int(outer),
         pins=as_int([a, b]),
         face_parent=as_int(parent),
-        n_vertices=int(n_vertices),
+        n_vertices=topo.n_vertices,
     )
 
 

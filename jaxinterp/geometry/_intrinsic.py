@@ -54,9 +54,10 @@ def face_lengths(V: Float[ArrayLike, "V 2"], F: Int[ArrayLike, "F 3"]) -> Float[
     return jnp.sqrt(jnp.sum(d**2, axis=-1))
 
 
-def _safe_sqrt(x: Array) -> Array:
-    ok = x > 0
-    return jnp.where(ok, jnp.sqrt(jnp.where(ok, x, 1.0)), 0.0)
+def safe_sqrt(x2: Array) -> Array:
+    """`sqrt(x2)` for `x2 >= 0`, 0 for `x2 <= 0`, with a zero (not NaN) gradient at `x2 = 0`."""
+    positive = x2 > 0
+    return jnp.where(positive, jnp.sqrt(jnp.where(positive, x2, 1.0)), 0.0)
 
 
 def _gaps(lengths: Array) -> tuple[Array, Array]:
@@ -88,15 +89,15 @@ def corner_angles(lengths: Float[Array, "F 3"]) -> Float[Array, "F 3"]:
     s, g = _gaps(lengths)
     ga = jnp.roll(g, -1, axis=-1)
     gb = jnp.roll(g, 1, axis=-1)
-    num = _safe_sqrt(jnp.maximum(ga, 0) * jnp.maximum(gb, 0))
-    den = _safe_sqrt(s[..., None] * jnp.maximum(g, 0))
+    num = safe_sqrt(jnp.maximum(ga, 0) * jnp.maximum(gb, 0))
+    den = safe_sqrt(s[..., None] * jnp.maximum(g, 0))
     return 2 * jnp.arctan2(num, den)
 
 
 def heron_areas(lengths: Float[Array, "F 3"]) -> Float[Array, " F"]:
     """Face areas from lengths (Heron's formula, `sqrt(s (s-a)(s-b)(s-c))`; 0 past degeneracy)."""
     s, g = _gaps(lengths)
-    return _safe_sqrt(s * jnp.prod(jnp.maximum(g, 0), axis=-1))
+    return safe_sqrt(s * jnp.prod(jnp.maximum(g, 0), axis=-1))
 
 
 def intrinsic_cotangents(lengths: Float[Array, "F 3"]) -> Float[Array, "F 3"]:

@@ -11,10 +11,9 @@ from ._io import (
     load_mesh_raw as load_mesh_raw,
     save_mesh as save_mesh,
 )
-from ._outline import (
+from ._outline import demo_mesh as demo_mesh, mesh_from_outline as mesh_from_outline
+from ._shapes import (
     blob_outline as blob_outline,
-    demo_mesh as demo_mesh,
     figure_outline as figure_outline,
-    mesh_from_outline as mesh_from_outline,
     star_outline as star_outline,
 )

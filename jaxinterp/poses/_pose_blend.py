@@ -17,9 +17,9 @@ from jaxtyping import Array, ArrayLike, Float, Int
 
 from ..blend._blend import Blend, check_blend, face_jacobians, singular_values
 from ..blend._pose_kernel import blend_margin, blend_pose_jacobians, pose_angles
+from ..geometry import check_pair, validate_faces
 from ..geometry._connectivity import Connectivity, connectivity
 from ..geometry._face_errors import error_if_faces
-from ..geometry._mesh import check_pair, validate_faces
 from ..geometry._scale import working_scale
 from ..geometry._soup import soup_triangles
 from ..realize import AbstractRealization, realization
