@@ -12,16 +12,39 @@ continuation of `jaxinterp.deform.arap`.
 """
 
 import dataclasses
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
-if TYPE_CHECKING:
-    from ._injective import BoundaryBarrier
+__all__ = [
+    "ARMIJO",
+    "STEP_FRACTION",
+    "Descent",
+    "DistortionEnergy",
+    "Energy",
+    "descend",
+    "max_step",
+]
 
-__all__ = ["ARMIJO", "STEP_FRACTION", "Descent", "DistortionEnergy", "descend", "max_step"]
+
+class Energy(Protocol):
+    """What `descend` minimizes: `DistortionEnergy`, or an energy built on it (the boundary
+    barrier of `jaxinterp.inputs._injective`). `value` returns the energy and a cache that
+    `gradient` `(n, 2)` and `hessian` `(2n, 2n)` take."""
+
+    F: np.ndarray
+    n: int
+    total_area: float
+    arap: float
+    sd: float
+
+    def value(self, X: np.ndarray) -> tuple[float, Any]: ...
+
+    def gradient(self, cache: Any) -> np.ndarray: ...
+
+    def hessian(self, cache: Any, regularization: float = 0.0) -> scipy.sparse.csr_matrix: ...
 
 
 def _reference_gradients(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -192,7 +215,7 @@ class Descent:
 
 
 def descend(
-    energy: "DistortionEnergy | BoundaryBarrier",
+    energy: Energy,
     X: np.ndarray,
     free: np.ndarray,
     fixed: np.ndarray,
