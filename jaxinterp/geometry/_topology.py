@@ -11,9 +11,9 @@ This is the one rule of the package: `mesh_topology` puts the outer loop first i
 number of vertices of a loop does not tell (a thin star-shaped hole can have a longer boundary
 than the outer one). Where no positions exist (faces alone, or a source traced under a JAX
 transformation, whose values are not known when the connectivity is built) the loops are put in
-the stand-in order, most vertices first; the frames do not depend on it (the loop carries the
-two pins of LSCM and the Poisson solves, which fix a similarity that the area normalization and
-the alignment remove).
+the stand-in order, most vertices first. The frames do not depend on the choice beyond the
+solvers' tolerances: the loop carries the two pins of LSCM and the Poisson solves, which fix a
+similarity that the area normalization and the alignment remove.
 """
 
 import dataclasses

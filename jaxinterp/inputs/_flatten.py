@@ -44,7 +44,7 @@ from ..geometry._laplacian import cotangents, edge_laplacian
 from ..geometry._mesh import DEGENERATE_RTOL, Mesh, signed_areas
 from ..geometry._messages import show
 from ..geometry._soup import triangle_areas
-from ..geometry._topology import mesh_topology
+from ..geometry._topology import half_edges, mesh_topology
 from ..realize._align import area_centroid, normalize_area
 from ..realize._lscm import lscm
 from ..solve._linear_solve import CG
@@ -128,8 +128,7 @@ def _check_vertices_3d(V: ArrayLike) -> np.ndarray:
 def _check_disk(F: np.ndarray, n: int) -> None:
     """Refuses anything but a single connected, manifold, orientable disk."""
     # Closedness first, for a clearer message than "no boundary" of a planar mesh.
-    a = F[:, [1, 2, 0]].reshape(-1)
-    b = F[:, [2, 0, 1]].reshape(-1)
+    a, b = half_edges(F)
     key = np.minimum(a, b).astype(np.int64) * n + np.maximum(a, b)
     _, counts = np.unique(key, return_counts=True)
     if not np.any(counts == 1):
