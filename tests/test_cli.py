@@ -249,7 +249,7 @@ def test_one_colour_scale_per_run():
     `--color-max`; an all-zero error has no made-up scale (the colour bar says "all faces 0")."""
     import argparse
 
-    from jaxinterp._cli._main import _animation_size, _color_max
+    from jaxinterp._cli._figures import _animation_size, _color_max
 
     E = np.array([[0.0, 0.1], [0.3, np.nan]])
     assert _color_max(E, argparse.Namespace(color_max=None)) == 0.3

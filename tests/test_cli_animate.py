@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import jaxinterp as ji
-from jaxinterp._cli._main import MANIFEST, main
+from jaxinterp._cli._main import main
+from jaxinterp._cli._run_record import MANIFEST
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import jaxinterp as ji
-from jaxinterp._cli import _main as _cli
+from jaxinterp._cli import _batches
 from jaxinterp._cli._main import main
 
 ARGS = ["--frames", "3", "--realize", "lscm", "--no-figures", "--no-animation", "--no-progress"]
@@ -101,7 +101,7 @@ def test_a_failed_run_leaves_no_manifest_behind(work, capsys, monkeypatch):
     def fail(*args, **kwargs):
         raise RuntimeError("EquinoxRuntimeError: did not converge ----------")
 
-    monkeypatch.setattr(_cli, "_solve_frames", fail)
+    monkeypatch.setattr(_batches, "_solve_frames", fail)
     (work / "failed").mkdir()
     rc, err = cli(
         work, "interpolate", "src.obj", "tgt.obj", *ARGS, "--out", "failed", capsys=capsys

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 import jaxinterp as ji
-from jaxinterp._cli._main import MANIFEST
+from jaxinterp._cli._run_record import MANIFEST
 
 CLI = [sys.executable, "-m", "jaxinterp._cli"]
 N_FRAMES = 12

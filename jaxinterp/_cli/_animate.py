@@ -23,30 +23,21 @@ import time
 from typing import Any
 
 from . import _run_record
-from ._main import (
-    BLENDS,
+from ._args import BLENDS, _positive_float, _positive_int
+from ._batches import _frame_writer, _run_interpolation
+from ._figures import _error_figures, _save_figure, _write_animation
+from ._inputs import (
     InputError,
     _check_exists,
+    _check_ffmpeg,
     _check_outputs,
-    _check_resumable,
-    _color_max,
-    _finish_run,
-    _frame_summary,
-    _frame_writer,
-    _g,
     _jax,
     _load_raw,
-    _nulls,
-    _number,
     _one_line,
-    _positive_float,
-    _positive_int,
     _prepare_out_dir,
-    _run_interpolation,
-    _save_figure,
-    _start_run,
-    _write_animation,
 )
+from ._report import _finish_run, _frame_summary, _g, _number, _run_summary
+from ._resume import _check_resumable, _start_run
 
 SPLINES = ("bspline", "piecewise")
 SOUP_REALIZATIONS = ("lscm", "arap", "aeap")
@@ -54,7 +45,7 @@ REALIZATIONS = ("lscm", "arap", "aeap", "baxter", "bff", "cetm")
 
 
 class _Solver:
-    """What `_cli._solve_frames` needs of an interpolator: `solve(t)` and `V0`."""
+    """What `_batches._solve_frames` needs of an interpolator: `solve(t)` and `V0`."""
 
     def __init__(self, kf, V0):
         self.kf, self.V0 = kf, V0
@@ -152,7 +143,8 @@ def _curves(out, keys, X, ts, times, F, title):
     _save_figure(fig, out / "curves.png")
 
 
-def _animate(args: argparse.Namespace) -> int:
+def animate(args: argparse.Namespace) -> int:
+    """The `animate` command; returns the exit status (errors raise `InputError`)."""
     import numpy as np
 
     paths = [pathlib.Path(p) for p in args.keys]
@@ -179,13 +171,7 @@ def _animate(args: argparse.Namespace) -> int:
         _check_exists(p, "keyframe")
     _prepare_out_dir(out, args.force or args.resume)
     _check_outputs([out / n for n in names], paths)
-    if animation and args.format == "mp4":
-        import shutil
-
-        if shutil.which("ffmpeg") is None:
-            raise InputError(
-                "ffmpeg not found on the PATH, needed for --format mp4; use --format gif"
-            )
+    _check_ffmpeg(animation, args.format)
 
     _jax()
     import jaxinterp as ji
@@ -233,7 +219,7 @@ def _animate_into(
     args, record, kf, keys, F_file, F, ts, times, X, done, frame_names, figures, animation,
     options,
 ) -> int:  # fmt: skip
-    """The frames, figures, animation and report of `_animate`, each written complete into the
+    """The frames, figures, animation and report of `animate`, each written complete into the
     run's temporary folder, recorded, then moved into place (`_run_record.RunRecord`)."""
 
     T = len(ts)
@@ -265,38 +251,18 @@ def _animate_into(
         "solve_seconds": elapsed,
         "fps": args.fps,
         "error_bound": "segment (Eq. 5-6)" if args.spline == "piecewise" else "hull of the keys",
-        "summary": _nulls(
-            {
-                "max_abs_K_err": float(K.max()),
-                "max_abs_D_err": float(D.max()),
-                "mean_abs_K_err": float(K.mean()),
-                "mean_abs_D_err": float(D.mean()),
-                "max_flipped_faces": int(flip.sum(axis=1).max()),
-                "middle_frame": mid,
-            }
-        ),
+        "summary": _run_summary(K, D, flip, mid),
         "animation": animation,
         "figures": figures,
         "frames": rows,
     }
     if args.resume:
         report["resumed_frames"] = done
-    from ..plot import _plot
-
     title = f"{args.spline} keyframes, {args.blend} blending, {args.realize}"
-    tmp = record.tmp
     if figures:
-        fig = _plot._figure(figsize=(13.0, 4.2), layout="constrained")
-        axes = fig.subplots(1, 3)
-        _plot.frame_errors(X[mid], F, None, ax=axes[0], texture_from=keys[0], title="texture")
-        for ax, E, name in ((axes[1], K, "|K_err|"), (axes[2], D, "|D_err|")):
-            hi = _color_max(E, args)  # the animation's scale
-            _plot.frame_errors(X[mid], F, E[mid], ax=ax, title=name, vmin=0.0, vmax=hi)
-        fig.suptitle(f"{title}: frame {mid} (t = {ts[mid]:.3g} s)")
-        _save_figure(fig, tmp / "errors.png")
-        fig = _plot.error_histograms(K[mid], D[mid], title=f"frame {mid} (t = {ts[mid]:.3g} s)")
-        _save_figure(fig, tmp / "histograms.png")
-        _curves(tmp, keys, X, ts, times, F, title)
+        frame_title = f"frame {mid} (t = {ts[mid]:.3g} s)"
+        _error_figures(record, X, F, K, D, mid, keys[0], args, ("texture", title, frame_title))
+        _curves(record.tmp, keys, X, ts, times, F, title)
         record.commit(figures)
     if animation:
         titles = [f"t = {t:.2f} s" for t in ts]
@@ -313,7 +279,8 @@ def _animate_into(
 
 
 def add_parser(sub) -> None:
-    """Adds the `animate` command to the `jaxinterp` parser's subcommands `sub`."""
+    """Adds the `animate` command to the `jaxinterp` parser's subcommands `sub` (`main` runs
+    `animate` for it)."""
     a = sub.add_parser(
         "animate",
         help="animate through several keyframes (B-spline pose blending or key to key)",
@@ -369,4 +336,3 @@ def add_parser(sub) -> None:
     a.add_argument("--frame-format", choices=("obj", "off"), default="obj")
     a.add_argument("--batch", type=_positive_int, default=8, metavar="B", help="frames a call")
     a.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None)
-    a.set_defaults(func=_animate)

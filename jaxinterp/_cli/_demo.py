@@ -177,9 +177,10 @@ def _write_figures(
 
 
 def _save_png(fig: Any, path: pathlib.Path) -> str:
-    tmp = path.with_name(f".{path.name}.tmp")
-    fig.savefig(tmp, dpi=90, format="png")
-    tmp.replace(path)
+    from ..inputs._atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
     return path.name
 
 
@@ -234,6 +235,7 @@ def run_demo(
     from .._interpolate import Interpolator
     from ..blend._blend import check_blend
     from ..blend._distortion import distortion_error, flipped_faces
+    from ..inputs._atomic import write_atomically
     from ..inputs._flatten import float64_cpu
     from ..inputs._io import save_mesh
     from ..inputs._outline import demo_mesh
@@ -348,9 +350,7 @@ def run_demo(
     }
     if out is not None:
         text = json.dumps(_run_record.json_safe(summary), indent=2, allow_nan=False)
-        tmp = out / ".summary.json.tmp"
-        tmp.write_text(text + "\n")
-        tmp.replace(out / "summary.json")
+        write_atomically(out / "summary.json", text + "\n")
     say(table)
     say(f"total {summary['total_seconds']:.1f} s")
     return {"table": table, "methods": results, "summary": summary, "out_dir": out}

@@ -10,14 +10,15 @@ A run writing into a folder `out` keeps there a manifest, `.jaxinterp-run.json`:
 
 Every file is first written complete into the run's own temporary folder `out/.jaxinterp-tmp-
 TOKEN` (recorded in the manifest before it is made), its content hash recorded in the manifest,
-and only then renamed into `out`. So:
+and only then renamed into `out`. The manifest itself is rewritten atomically in `out`
+(`jaxinterp.inputs._atomic`: a temporary file `.jaxinterp-run.json.HEX.tmp`, then renamed). So:
 
 - a run that is killed leaves complete files in `out` (and at most its temporary folder);
 - `--resume` keeps exactly the files whose content is the one recorded, after checking that the
   inputs (by content hash) and the options are those of the recorded run, and says which differ;
 - `--force` deletes only files that the manifest records with their current content (and never
-  an input), and the temporary folders of recorded runs; a file the tool cannot prove it wrote
-  is left alone.
+  an input), the temporary folders of recorded runs and the manifest's own temporary files; a
+  file the tool cannot prove it wrote is left alone.
 
 JSON files are written as strict JSON (`strict_json`): no `NaN` or `Infinity`.
 """
@@ -136,8 +137,18 @@ def recorded_files(out: pathlib.Path, manifest: dict[str, Any]) -> dict[str, str
 
 
 def remove_temp_folders(out: pathlib.Path, manifest: dict[str, Any] | None, inputs) -> list[str]:
-    """Delete the temporary folders of the runs that the manifest records (never an input)."""
+    """Delete the temporary folders of the runs that the manifest records, and the temporary
+    files of the manifest itself (`.jaxinterp-run.json.HEX.tmp`, left by a run killed while it
+    wrote the manifest); never an input. Returns their names."""
+    from ..inputs._atomic import is_temp_of  # deferred: `--help` imports no mesh code
+
     removed = []
+    if manifest is not None:
+        for p in out.iterdir():
+            if is_temp_of(p.name, MANIFEST) and p.is_file() and not p.is_symlink():
+                if not _same_as_any(p, inputs):
+                    p.unlink()
+                    removed.append(p.name)
     for token in (manifest or {}).get("runs", []):
         if not (isinstance(token, str) and token.isalnum()):
             continue
@@ -194,9 +205,9 @@ class RunRecord:
         self.tmp = out / f"{TEMP_PREFIX}{self.token}"
 
     def _save(self) -> None:
-        from ..inputs._io import _write_atomically
+        from ..inputs._atomic import write_atomically
 
-        _write_atomically(self.out / MANIFEST, json.dumps(self.data, indent=2) + "\n")
+        write_atomically(self.out / MANIFEST, json.dumps(self.data, indent=2) + "\n")
 
     def start(self) -> None:
         """Record the run (and its temporary folder) before anything else is written."""

@@ -3,12 +3,12 @@
 import codecs
 import os
 import pathlib
-import secrets
 
 import numpy as np
 from jaxtyping import Float, Int
 
 from ..geometry._mesh import Mesh, validate_mesh
+from ._atomic import write_atomically
 
 __all__ = ["MeshFormatError", "load_mesh", "load_mesh_raw", "save_mesh"]
 
@@ -333,8 +333,9 @@ def save_mesh(
 
     Coordinates are written with 17 significant digits, so `load_mesh_raw` (or `load_mesh`, for
     a valid planar mesh with counter-clockwise faces) reads back the same float64 values bit for
-    bit. Planar vertices are written with `z = 0`. The file is written atomically: to a temporary
-    file in the same folder, then renamed over `path`.
+    bit. Planar vertices are written with `z = 0`. The file is written atomically
+    (`jaxinterp.inputs._atomic`): to a temporary file in the same folder, then renamed over
+    `path`.
 
     **Arguments:**
 
@@ -379,24 +380,4 @@ def save_mesh(
             + _format_rows("", V, "%.17g")
             + _format_rows("3 ", F, "%d")
         )
-    _write_atomically(path, text)
-
-
-def _write_atomically(path: pathlib.Path, text: str) -> None:
-    """Write `text` to a new file next to `path` (mode 0o666 less the umask), then rename it."""
-    while True:
-        tmp = path.with_name(f".{path.name}.{secrets.token_hex(6)}.tmp")
-        try:
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-            break
-        except FileExistsError:
-            continue
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    write_atomically(path, text)

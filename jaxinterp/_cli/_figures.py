@@ -1,0 +1,76 @@
+"""The figures and the animation of a run, on one colour scale per error.
+
+errors.png (texture, `|K_err|` and `|D_err|` of one frame), histograms.png, curves.png and the
+animation share the run's colour scale (`_color_max`: `--color-max`, or the largest finite error
+over all frames), so that frames and figures can be compared by eye. Each file is written into
+the run's temporary folder atomically (`jaxinterp.inputs._atomic`), then recorded and moved into
+place by the run's record.
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+
+def _color_max(E, args) -> float | None:
+    """The run's upper colour limit of the absolute errors `E` `(T, F)`: `--color-max`, or the
+    largest finite value over all frames (`None` when every error is zero: the colour bar then
+    says "all faces 0")."""
+    import numpy as np
+
+    if args.color_max is not None:
+        return float(args.color_max)
+    finite = E[np.isfinite(E)]
+    hi = float(finite.max()) if finite.size else 0.0
+    return hi if hi > 0 else None
+
+
+def _animation_size(n_faces: int) -> float:
+    """The animation's frame size in inches (at 100 dpi): larger for finer meshes, so that their
+    faces stay visible (4 in up to 3000 faces, 6 in from 30000)."""
+    import numpy as np
+
+    return float(np.clip(4.0 + 2.0 * np.log10(max(n_faces, 1) / 3000.0), 4.0, 6.0))
+
+
+def _save_figure(fig, path: pathlib.Path) -> None:
+    """`fig` as a PNG file at `path`, written atomically."""
+    from ..inputs._atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+
+
+def _error_figures(record, X, F, K, D, mid: int, texture_from, args, titles: tuple[str, str, str]):
+    """errors.png (the texture of `texture_from`, `|K_err|`, `|D_err|` of frame `mid`, on the
+    run's scale) and histograms.png, into the run's temporary folder. `titles`: the texture
+    panel's, the figure's, and the frame's (`"frame 3 (t = 0.5)"`)."""
+    from ..plot import _plot
+
+    fig = _plot._figure(figsize=(13.0, 4.2), layout="constrained")
+    axes = fig.subplots(1, 3)
+    texture_title, title, frame_title = titles
+    _plot.frame_errors(X[mid], F, None, ax=axes[0], texture_from=texture_from, title=texture_title)
+    for ax, E, name in ((axes[1], K, "|K_err|"), (axes[2], D, "|D_err|")):
+        hi = _color_max(E, args)  # the animation's scale, so that the two can be compared
+        _plot.frame_errors(X[mid], F, E[mid], ax=ax, title=name, vmin=0.0, vmax=hi)
+    fig.suptitle(f"{title}: {frame_title}")
+    _save_figure(fig, record.tmp / "errors.png")
+    fig = _plot.error_histograms(K[mid], D[mid], title=frame_title)
+    _save_figure(fig, record.tmp / "histograms.png")
+
+
+def _write_animation(record, name, X, F, K, D, V0, titles, args) -> None:
+    """The run's animation `name`, coloured as `--color` says (|D_err|, |K_err| on the run's
+    scale, `_color_max`; the checkerboard of `V0`; nothing), written and recorded."""
+    from ..plot import _plot
+
+    values = {"D": D, "K": K}.get(args.color)
+    _plot.save_animation(
+        X, F, record.temp_path(name), values=values, fps=args.fps, titles=titles,
+        texture_from=V0 if args.color == "texture" else None,
+        label=f"|{args.color}_err|" if values is not None else None,
+        vmin=0.0, vmax=None if values is None else _color_max(values, args),
+        size=_animation_size(F.shape[0]),
+    )  # fmt: skip
+    record.commit([name])
