@@ -7,19 +7,29 @@
   the steady-state runs.
 - `print_table(rows, columns)` and `write_json(path, payload)`: a plain-text table and a JSON file.
 - `environment()`: the versions and devices, to store beside the numbers.
+- `Peak`: the resident-set high-water mark of a block (`/proc/self/status` `VmHWM` after
+  resetting it through `/proc/self/clear_refs`; `getrusage` where it cannot be reset).
+- `ours(make, ts)` and `baseline(fn, ts)`: the convention of `run.py`'s rows, one of ours and one
+  baseline measured in the same run on the same mesh: ours is built, called once at `t = 0.5`
+  (compilation apart, `compile_s`), then timed as the median over the times `ts` with the
+  factorizations forgotten before each call (`clear_factor_cache`); a baseline gets one warm-up
+  call and the median over the same `ts`. Both inside a `Peak` block.
 """
 
 from __future__ import annotations
 
+import gc
 import json
 import pathlib
 import platform
+import resource
 import statistics
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 
@@ -124,3 +134,114 @@ def write_json(path: str | pathlib.Path, payload: dict[str, Any]) -> pathlib.Pat
     data = {"environment": environment(), **payload}
     path.write_text(json.dumps(data, indent=2, default=float) + "\n")
     return path
+
+
+def clear_factor_cache() -> None:
+    """Forget the host solver's numeric factorizations (its symbolic analyses are kept), so that
+    no timed call reuses another's factor."""
+    from jaxinterp.solve._host_solve import CACHE
+
+    CACHE.clear()
+
+
+# memory: the resident-set high-water mark of one case
+
+
+def _status_kib(field: str) -> int | None:
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return None
+
+
+def _reset_hwm() -> bool:
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _maxrss_kib() -> int:
+    return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)  # KiB on Linux
+
+
+class Peak:
+    """`with Peak() as m: ...`; then `m.peak_mib` (high-water RSS) and `m.plus_mib` (excess)."""
+
+    def __enter__(self) -> Peak:
+        gc.collect()
+        self.exact = _reset_hwm() and _status_kib("VmHWM") is not None
+        self.start = _status_kib("VmRSS") or 0
+        self.max_before = _maxrss_kib()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.exact:
+            peak = _status_kib("VmHWM") or 0
+            self.peak_mib = peak / 1024
+            self.plus_mib = max(peak - self.start, 0) / 1024
+        else:
+            peak = _maxrss_kib()
+            self.peak_mib = peak / 1024
+            self.plus_mib = max(peak - self.max_before, 0) / 1024
+
+    def fmt(self) -> tuple[float, float | str]:
+        return self.peak_mib, (self.plus_mib if self.exact else f"~{self.plus_mib:.4g}")
+
+
+# --------------------------------------------------------------------------------------------------
+# timing
+
+
+def steady(fn: Callable[[Any], Any], ts: Any, clear: bool = True) -> tuple[float, Any]:
+    """Median seconds of `fn(t)` over the times `ts` (cache cleared before each), last result."""
+    times, out = [], None
+    for t in ts:
+        if clear:
+            clear_factor_cache()
+        start = time.perf_counter()
+        out = block(fn(t))
+        times.append(time.perf_counter() - start)
+    return statistics.median(times), out
+
+
+def strong(t: float) -> jax.Array:
+    """`t` as a float64 array that is not weakly typed (so warm-up and timed calls share a trace:
+    a Python float is weakly typed and a NumPy scalar is not, and `jax.jit` retraces on that)."""
+    return jnp.asarray(np.float64(t))
+
+
+def once(fn: Callable[[], Any]) -> tuple[float, Any]:
+    start = time.perf_counter()
+    out = block(fn())
+    return time.perf_counter() - start, out
+
+
+def baseline(fn: Callable[[Any], Any], ts: Any) -> dict[str, Any]:
+    """One warm-up call, then the median over `ts`, in a `Peak` block."""
+    with Peak() as mem:
+        fn(ts[0])
+        s, out = steady(fn, ts, clear=False)
+    return {"s": s, "out": out, "mem": mem}
+
+
+def ours(make: Callable[[], Any], ts: Any) -> dict[str, Any]:
+    """Builds the interpolator, first call at t = 0.5 (compile), then the median over `ts`."""
+    with Peak() as mem:
+        interp = make()
+        clear_factor_cache()
+        first, _ = once(lambda: interp.solve(0.5))
+        s, frame = steady(interp.solve, ts)
+    return {
+        "s": s,
+        "compile_s": max(first - s, 0.0),
+        "frame": frame,
+        "mem": mem,
+        "interp": interp,
+    }
