@@ -11,8 +11,10 @@ rest shape is the source mesh, a same-size problem with the same per-iteration w
 of ours computes its start and its factorization (the soup changes with t), so libigl's frame
 is `igl.lscm` (its start, timed on the rest mesh with our two pins) + precompute + solve; the
 parts and the solve alone are in the note.
+
 `arap fixed-k` (k = 10, 50): `LocalGlobal(max_steps=k, throw=False, accelerate=False, rtol=0)`,
 exactly k plain iterations, against libigl and SciPy with k iterations.
+
 `arap per iteration`: (fixed-50 - fixed-10) / 40 for ours, the SciPy loop and libigl.
 """
 

@@ -8,6 +8,7 @@ numeric), cholespy, SciPy's `splu` told the matrix is symmetric (`ji.Cholesky(ba
 libigl's whole `lscm` / `arap_precomputation`, and CHOLMOD's supernodal refactorization where
 CVXOPT is installed (`backend="cholmod"`); `... T=8`: eight refactorizations in the host thread
 pool against one after another; the back-substitutions of each backend; the assembly.
+
 `profile host ...`: where a frame's or a gradient's time goes: the time inside the host
 callback of the default solver (factorizations, assembly, the rest: hashing, cache, solves)
 against the whole call, with the number of host solves (for a gradient, the backward ones:
