@@ -210,7 +210,7 @@ def test_utf16_and_binary_files_are_not_obj_files(tmp_path, encoding):
 
 
 def test_one_planarity_rule_for_the_cli_and_load_mesh(tmp_path):
-    from jaxinterp._cli._main import InputError, _load_raw
+    from jaxinterp._cli._inputs import InputError, _load_raw
 
     V, F = meshes.grid(3)
     V3 = np.concatenate([V * 1e-8, (0.05e-8 * V[:, :1])], axis=1)  # 1e-8 wide, z varies by 5%
