@@ -74,8 +74,8 @@ def test_force_removes_only_what_the_tool_recorded_writing(work, capsys):
     ji.save_mesh(out / ".frame_000.0123abcd.tmp.obj", *ji.load_mesh_raw(work / "src.obj"))
     # what a run killed while it rewrote its manifest leaves (the atomic writer's temporary
     # file, `.NAME.HEX.tmp`, 12 hexadecimal digits): removed; a near look-alike is not
-    (out / ".jaxinterp-run.json.0123456789ab.tmp").write_text("{}\n")
-    strangers.append(".jaxinterp-run.json.0123456789.tmp")
+    (out / "..jaxinterp-run.json.0123456789ab.tmp").write_text("{}\n")
+    strangers.append("..jaxinterp-run.json.0123456789.tmp")
     (out / strangers[-1]).write_text("not mine\n")
     # a source inside --out, named like a temporary file of the atomic writers
     rc, _ = cli(
@@ -89,7 +89,7 @@ def test_force_removes_only_what_the_tool_recorded_writing(work, capsys):
     # the source (named like a temporary file) included
     assert "frame_001.obj" not in names and "frame_002.obj" not in names
     assert set(strangers) <= names
-    assert ".jaxinterp-run.json.0123456789ab.tmp" not in names
+    assert "..jaxinterp-run.json.0123456789ab.tmp" not in names
     assert ji.load_mesh_raw(out / ".frame_000.0123abcd.tmp.obj")[1].shape[0] == 18
 
 

@@ -11,7 +11,7 @@ A run writing into a folder `out` keeps there a manifest, `.jaxinterp-run.json`:
 Every file is first written complete into the run's own temporary folder `out/.jaxinterp-tmp-
 TOKEN` (recorded in the manifest before it is made), its content hash recorded in the manifest,
 and only then renamed into `out`. The manifest itself is rewritten atomically in `out`
-(`jaxinterp.inputs._atomic`: a temporary file `.jaxinterp-run.json.HEX.tmp`, then renamed). So:
+(`jaxinterp.inputs._atomic`: a temporary file `..jaxinterp-run.json.HEX.tmp`, then renamed). So:
 
 - a run that is killed leaves complete files in `out` (and at most its temporary folder);
 - `--resume` keeps exactly the files whose content is the one recorded, after checking that the
@@ -138,7 +138,7 @@ def recorded_files(out: pathlib.Path, manifest: dict[str, Any]) -> dict[str, str
 
 def remove_temp_folders(out: pathlib.Path, manifest: dict[str, Any] | None, inputs) -> list[str]:
     """Delete the temporary folders of the runs that the manifest records, and the temporary
-    files of the manifest itself (`.jaxinterp-run.json.HEX.tmp`, left by a run killed while it
+    files of the manifest itself (`..jaxinterp-run.json.HEX.tmp`, left by a run killed while it
     wrote the manifest); never an input. Returns their names."""
     from ..inputs._atomic import is_temp_of  # deferred: `--help` imports no mesh code
 
