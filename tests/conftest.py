@@ -1,6 +1,8 @@
-"""Shared test set-up: float64, strict dtype promotion, the named meshes, and one compilation
-cache for the command-line runs of the session (in a temporary folder, never the user's)."""
+"""Shared test set-up: float64, strict dtype promotion, the named meshes, one compilation cache
+for the command-line runs of the session (in a temporary folder, never the user's), and the
+session-wide interpolators that more than one test file needs (compiled once, not per file)."""
 
+import functools
 import os
 import pathlib
 import shutil
@@ -38,3 +40,27 @@ def data_path(*parts: str) -> pathlib.Path:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(0)
+
+
+HORSE_TS = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+@pytest.fixture(scope="session")
+def horse_log():
+    """`horse_log(realize) -> (interp, frames)`: the coarse horse pair's log-blend interpolator
+    with the realization `realize` and its frames at `HORSE_TS` (one batched call), built on
+    first use and shared by every test file of the session (`test_edge_lengths.py`,
+    `test_cetm.py`)."""
+    import jax.numpy as jnp
+    import meshes
+
+    from jaxinterp import Interpolator
+
+    V0, V1, F = meshes.real("horse")
+
+    @functools.cache
+    def build(realize: str):
+        interp = Interpolator(V0, V1, F, blend="log", realize=realize)
+        return interp, interp.solve(jnp.asarray(HORSE_TS))
+
+    return build

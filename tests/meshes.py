@@ -44,6 +44,22 @@ def area_centroid(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return np.sum(A[:, None] * V[F].mean(axis=1), axis=0) / np.sum(A)
 
 
+def rel_to_extent(X: np.ndarray, Y: np.ndarray) -> float:
+    """`max |X - Y|` relative to the extent of `Y` about its mean (`max |Y - mean Y|`)."""
+    X, Y = np.asarray(X), np.asarray(Y)
+    return float(np.abs(X - Y).max() / np.abs(Y - Y.mean(axis=0)).max())
+
+
+def rigid_misfit(X: np.ndarray, Y: np.ndarray) -> float:
+    """`max |R (X - mean X) - (Y - mean Y)|` over the best rotation `R` (Procrustes), relative
+    to the size of `Y`."""
+    A, B = X - X.mean(axis=0), Y - Y.mean(axis=0)
+    U, _, Wt = np.linalg.svd(B.T @ A)
+    R = U @ Wt
+    assert np.linalg.det(R) > 0  # a rotation, never a reflection
+    return float(np.abs(A @ R.T - B).max()) / float(np.abs(B).max())
+
+
 # ------------------------------------------------------------------------------------------------
 # Meshes
 
@@ -184,6 +200,27 @@ def smooth_deformation(
     W = W * size + c + np.asarray(shift) * size
     assert np.all(signed_areas(W, F) > 0), "the test deformation flipped a face"
     return W
+
+
+def disk_pair(strong: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`(V0, V1, F)`: the 54-face polar disk `disk(3)` at unit size (`normalize`) and its smooth
+    (or, with `strong`, its strong) deformation."""
+    V, F = disk(3)
+    V0 = normalize(V, F)
+    V1 = strong_deformation(V0, F) if strong else smooth_deformation(V0, F)
+    return V0, V1, F
+
+
+def thin_triangle_pair() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`(V0, V1, F)`: one triangle, thin in the source (edges 1, 100, 100.5) and in the target
+    (100, 1, 100.5): the geometric means of its edge lengths at t = 0.5 (10, 10, 100.5) are no
+    triangle, so log edge-length blending breaks the triangle inequality there."""
+
+    def triangle(a, b, c):  # |p1 p2| = a, |p0 p2| = b, |p0 p1| = c
+        x = (b * b + c * c - a * a) / (2 * c)
+        return np.array([[0.0, 0.0], [c, 0.0], [x, np.sqrt(b * b - x * x)]])
+
+    return triangle(1.0, 100.0, 100.5), triangle(100.0, 1.0, 100.5), np.array([[0, 1, 2]])
 
 
 def strong_deformation(V: np.ndarray, F: np.ndarray) -> np.ndarray:

@@ -8,13 +8,14 @@ DESIGN.md measured by an independent implementation (Fig. 3: curvature under con
 deformations, triangle-inequality failures of log blending), and central finite differences.
 """
 
+import equinox as eqx
 import igl
 import jax
 import jax.numpy as jnp
 import meshes
 import numpy as np
 import pytest
-from conftest import data_path
+from conftest import HORSE_TS, data_path
 
 from jaxinterp._interpolate import Interpolator
 from jaxinterp.blend._blend import blend_edge_lengths
@@ -33,9 +34,9 @@ from jaxinterp.geometry._intrinsic import (
 from jaxinterp.inputs._io import load_mesh
 from jaxinterp.inputs._outline import demo_mesh
 from jaxinterp.realize._bff import BFF
-from jaxinterp.realize._cetm import CETM, _hessian, cetm_energy, cetm_gradient, lobachevsky
+from jaxinterp.realize._cetm import CETM
 
-TS = np.array([0.0, 0.25, 0.5, 0.75, 1.0])
+TS = np.array(HORSE_TS)
 DEG = 180 / np.pi
 
 
@@ -107,37 +108,6 @@ def test_intrinsic_laplacian_matches_libigl(which):
     np.testing.assert_allclose(igl.edge_lengths(V0, F), l0, rtol=1e-14)
 
 
-def test_lobachevsky_and_cetm_derivatives(rng):
-    """`Л` against quadrature; the CETM energy's gradient is 2 pi - angle sum and its Hessian is
-    the intrinsic cotan Laplacian (on the interior block)."""
-    from scipy.integrate import quad
-
-    xs = np.linspace(0.0, np.pi, 9)
-    ref = [-quad(lambda s: np.log(abs(2 * np.sin(s))), 0, x, limit=200)[0] for x in xs]
-    np.testing.assert_allclose(lobachevsky(jnp.asarray(xs)), ref, atol=1e-14)
-
-    V, F = meshes.disk(3)
-    V1 = meshes.smooth_deformation(V, F)
-    conn = connectivity(F, len(V))
-    ell = blend_edge_lengths(edge_lengths(V, conn.edges), edge_lengths(V1, conn.edges), 0.5, "log")
-    free = np.ones(len(V))
-    free[np.asarray(conn.boundary)] = 0
-    u = jnp.asarray(0.05 * rng.normal(size=len(V)) * free)
-
-    @jax.jit
-    def derivatives(u, ell):
-        g = cetm_gradient(u, ell, conn)
-        g_ad = jax.grad(cetm_energy)(u, ell, conn)
-        jac = jax.jacfwd(cetm_gradient)(u, ell, conn)
-        H = _hessian(u, ell, conn)
-        return g, g_ad, jac, jax.vmap(H.mv)(jnp.eye(len(V)))
-
-    g, g_ad, jac, H = derivatives(u, ell)
-    np.testing.assert_allclose(free * g_ad, g, atol=1e-13)
-    mask = free[:, None] * free[None, :]
-    np.testing.assert_allclose(jac * mask, H * mask, atol=1e-13)
-
-
 # ------------------------------------------------------------------------------------------------
 # Exactness at t = 0 and t = 1
 
@@ -189,13 +159,11 @@ def test_bff_refuses_holes():
 
 
 @pytest.fixture(scope="module")
-def horse():
-    V0, V1, F = meshes.real("horse")
+def horse(horse_log):
+    V0, V1, _ = meshes.real("horse")
     out = {"V0": V0, "V1": V1}
-    for realize in ("bff", "cetm", "lscm"):
-        interp = Interpolator(V0, V1, F, blend="log", realize=realize)
-        out[realize] = interp
-        out[realize, "frames"] = interp.solve(jnp.asarray(TS))
+    for realize in ("bff", "cetm", "lscm"):  # shared with tests/test_cetm.py (conftest.py)
+        out[realize], out[realize, "frames"] = horse_log(realize)
     out["F"] = np.asarray(out["bff"].F)
     return out
 
@@ -206,23 +174,6 @@ def test_exact_at_ends_horse(horse, realize):
     assert bool(np.all(frames.stats["converged"]))
     assert _rel(frames.vertices[0], horse["V0"]) < 1e-8
     assert _rel(frames.vertices[-1], horse["V1"]) < 1e-8
-
-
-def test_cetm_frame_is_flat_realization_of_conformal_metric(horse):
-    """CETM keeps the boundary lengths (u = 0 there) up to the global area scale, and flattens:
-    Newton ran and converged to rounding-level angle defects."""
-    interp, frames = horse["cetm"], horse["cetm", "frames"]
-    conn = interp.conn
-    k = int(np.flatnonzero(TS == 0.5)[0])
-    X = np.asarray(frames.vertices[k])
-    seg = np.stack([conn.boundary, conn.boundary_next], axis=1)
-    lt = blend_edge_lengths(
-        edge_lengths(horse["V0"], seg), edge_lengths(horse["V1"], seg), 0.5, "log"
-    )
-    ratio = np.asarray(edge_lengths(X, seg)) / np.asarray(lt)
-    assert np.ptp(ratio) < 1e-8 * np.mean(ratio)
-    assert int(frames.stats["iterations"][k]) >= 1
-    assert float(frames.stats["residual"][k]) < 1e-10
 
 
 # ------------------------------------------------------------------------------------------------
@@ -307,6 +258,21 @@ def test_bff_matches_lscm_distortion_on_low_distortion_pair(horse):
     for realize in ("bff", "cetm"):
         assert err[realize][0] <= 2 * err["lscm"][0] + 1e-6
         assert err[realize][1] <= 2 * err["lscm"][1]
+
+
+@pytest.mark.parametrize("realize", ["bff", "cetm"])
+def test_log_edge_blending_that_breaks_the_triangle_inequality_raises(realize):
+    V0, V1, F = meshes.thin_triangle_pair()
+    np.testing.assert_array_equal(triangle_inequality_violations(V0, V1, F, 0.5, "log"), [0])
+    assert triangle_inequality_violations(V0, V1, F, 0.5, "linear").size == 0
+    interp = Interpolator(V0, V1, F, blend="log", realize=realize)
+    with pytest.raises(
+        eqx.EquinoxRuntimeError,
+        match=r"break the triangle inequality on 1 face\(s\), the first being face 0",
+    ):
+        jax.block_until_ready(interp(0.5))
+    # metric blending has no such limit
+    assert np.all(np.isfinite(np.asarray(Interpolator(V0, V1, F, blend="log")(0.5))))
 
 
 # ------------------------------------------------------------------------------------------------

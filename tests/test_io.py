@@ -238,6 +238,89 @@ def test_malformed_off(tmp_path, text, line, problem):
 
 
 # ------------------------------------------------------------------------------------------------
+# Truncated files, non-finite and out-of-range values, bad indices and counts
+
+
+GRID_OBJ = (
+    "v 0 0\nv 1 0\nv 2 0\nv 0 1\nv 1 1\nv 2 1\n"
+    "f 1 2 5\nf 1 5 4\nf 2 3 6\nf 2 6 5\n"  # fmt: skip
+)
+
+
+@pytest.mark.parametrize(
+    "cut, problem",
+    [
+        (GRID_OBJ.index("f 2 6 5") + 5, "non-triangle face with 2 vertices"),  # mid-face
+        (GRID_OBJ.index("v 2 1") + 3, "a vertex needs 2 to 4 coordinates"),  # mid-vertex
+        (GRID_OBJ.index("f 1 2 5"), "the mesh has no faces"),  # after the vertices
+        (GRID_OBJ.index("f 2 3 6"), r"2 unreferenced vertices .*: vertices \[2, 5\]"),
+    ],
+    ids=["mid-face", "mid-vertex", "no-faces", "some-faces"],
+)
+def test_truncated_obj_is_refused(tmp_path, cut, problem):
+    path = write(tmp_path, "cut.obj", GRID_OBJ[:cut])
+    with pytest.raises(ValueError, match=r"cut\.obj.*" + problem):
+        load_mesh(path)
+
+
+@pytest.mark.parametrize("token", ["nan", "-inf", "1e400"])
+def test_nan_and_inf_in_a_file_are_refused(tmp_path, token):
+    path = write(tmp_path, "m.obj", GRID_OBJ.replace("v 1 1", f"v 1 {token}"))
+    with pytest.raises(ValueError, match=r"m\.obj: 1 vertex has NaN or Inf coordinates.*\[4\]"):
+        load_mesh(path)
+
+
+@pytest.mark.parametrize(
+    "text, problem",
+    [
+        (
+            "v 0 0\nv 1e308 0\nv 0 1e308\nf 1 2 3\n",
+            r"coordinates as large as 1e\+308 in magnitude are beyond the supported range"
+            r" \(\|x\| <= 1e\+300.*vertices \[1, 2\]",
+        ),
+        (
+            "v 0 0\nv 1e-305 0\nv 0 1e-305\nf 1 2 3\n",
+            r"every coordinate is smaller than 1e-300 in magnitude \(the largest is 1e-305\)",
+        ),
+    ],
+    ids=["1e308", "1e-305"],
+)
+def test_coordinates_beyond_the_supported_range_are_refused(tmp_path, text, problem):
+    # Finite coordinates near the float64 limits: refused by name, not as "degenerate" (their
+    # areas would overflow or underflow) and without a RuntimeWarning.
+    import warnings
+
+    path = write(tmp_path, "m.obj", text)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ValueError, match=r"m\.obj: " + problem):
+            load_mesh(path)
+
+
+def test_off_negative_index_is_refused(tmp_path):
+    path = write(tmp_path, "m.off", "OFF\n3 1 0\n0 0\n1 0\n0 1\n3 0 1 -1\n")
+    with pytest.raises(MeshFormatError, match=r"m\.off, line 6: .*out of range \[0, 3\)"):
+        load_mesh(path)
+
+
+def test_off_negative_counts_are_refused(tmp_path):
+    path = write(tmp_path, "m.off", "OFF\n-3 1 0\n")
+    with pytest.raises(MeshFormatError, match=r"m\.off, line 2: negative counts -3 1"):
+        load_mesh(path)
+
+
+def test_obj_index_beyond_the_file_is_refused(tmp_path):
+    path = write(tmp_path, "m.obj", "v 0 0\nv 1 0\nv 0 1\nf 1 2 9223372036854775807\n")
+    with pytest.raises(MeshFormatError, match=r"m\.obj, line 4: .*out of range"):
+        load_mesh(path)
+
+
+def test_missing_file_is_an_os_error(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        load_mesh(tmp_path / "missing.obj")
+
+
+# ------------------------------------------------------------------------------------------------
 # Real meshes
 
 

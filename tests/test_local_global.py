@@ -3,8 +3,9 @@
 Acceptance criteria checked here:
 
 - t = 0 and t = 1 give the source and the target (1e-7 of the bounding-box diagonal) for every
-  realization ("arap", "aeap", "baxter") and every blend, on a small generated mesh under a strong
-  smooth deformation (rotation 2 rad > pi/2) and on the coarse horse pair;
+  realization ("arap", "aeap"; "baxter" in `tests/test_baxter.py`) and every blend, on a small
+  generated mesh under a strong smooth deformation (rotation 2 rad > pi/2) and on the coarse
+  horse pair;
 - the ARAP and AEAP energies (Eq. 19, 21) never rise along the plain iteration on a real pair, and
   the accelerated default ends below its LSCM start;
 - with the soup of the source triangles (t = 0), N of our Local/Global steps are N iterations of
@@ -38,7 +39,7 @@ import jaxinterp as ji
 from jaxinterp.realize._local_global import local_global_energy
 
 BLENDS = ("linear", "sqrt", "log")
-MODES = ("arap", "aeap", "baxter")
+MODES = ("arap", "aeap")  # Baxter's endpoints: tests/test_baxter.py
 ENDPOINT_TOL = 1e-7  # relative to the bounding-box diagonal
 TIMES = (0.0, 0.5, 1.0)
 

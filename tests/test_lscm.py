@@ -6,6 +6,13 @@ Prop. 3.3 / Lemma 3.4 (a conformal deformation blended logarithmically has a fla
 the conformal factor `u t`, so the realized frame has no area-distortion error), discretized.
 """
 
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import textwrap
+
 import equinox as eqx
 import igl
 import jax
@@ -240,6 +247,42 @@ def test_cg_non_convergence_raises(disk_pair):
     interp = Interpolator(V0, V1, F, realize=LSCM(solver=CG(max_steps=1)))
     with pytest.raises(eqx.EquinoxRuntimeError, match="did not converge"):
         interp(0.5)
+
+
+EQX_SCRIPT = textwrap.dedent(
+    """
+    import json, sys
+    import jax, numpy as np
+    jax.config.update("jax_enable_x64", True)
+    import jaxinterp as ji
+    sys.path.insert(0, sys.argv[1])
+    import meshes
+    V, F = meshes.disk(3)
+    V1 = meshes.smooth_deformation(V, F)
+    interp = ji.Interpolator(V, V1, F, realize=ji.LSCM(solver=ji.CG(max_steps=1)))
+    frame = interp.solve(jax.numpy.asarray([0.25, 0.5]))
+    X = np.asarray(frame.vertices)
+    print(json.dumps({"all_nan": bool(np.isnan(X).all()), "finite": bool(np.isfinite(X).all()),
+                      "converged": np.asarray(frame.stats["converged"]).tolist()}))
+    """
+)
+
+
+def test_eqx_on_error_nan_gives_nan_frames():
+    """A CG solve that cannot converge (max_steps=1) raises by default
+    (`test_cg_non_convergence_raises`); with EQX_ON_ERROR=nan (read when equinox is imported: a
+    fresh process) its frames are NaN and the statistics say `converged: False`.
+    (EQX_ON_ERROR=off returns the unconverged, finite frames: not tested here, one more process
+    start.)"""
+    env = dict(os.environ, EQX_ON_ERROR="nan")
+    tests = str(pathlib.Path(__file__).parent)
+    proc = subprocess.run(
+        [sys.executable, "-c", EQX_SCRIPT, tests], env=env, capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert result["converged"] == [False, False]
+    assert result["all_nan"]
 
 
 def test_cg_non_convergence_reported_in_stats(disk_pair):

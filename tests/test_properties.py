@@ -19,9 +19,10 @@ Properties:
   blended edge lengths are symmetric as well. The realizations that depend on the soup's (or the
   intrinsic mesh's) shape alone inherit it: LSCM, Local/Global ARAP and AEAP (up to their
   convergence tolerance), BFF and CETM. Baxter et al.'s Poisson solve is weighted by the source's
-  face areas, so it is not symmetric (1e-3 on the test pair; `test_baxter_is_not_symmetric`). The
-  *placement* of the frame is not symmetric either: the default alignment turns the frame by the
-  best-fit rotation weighted by the vertex areas of the source, which are not the target's.
+  face areas, so it is not symmetric (1e-3 on the test pair;
+  `tests/test_baxter.py::test_baxter_is_not_symmetric`). The *placement* of the frame is not
+  symmetric either: the default alignment turns the frame by the best-fit rotation weighted by
+  the vertex areas of the source, which are not the target's.
 - **Invariance**: moving both inputs by the same similarity (rotation, uniform scale,
   translation) moves every frame by that similarity.
 - **Finite**: no NaN or Inf in any frame or its distortions.
@@ -36,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings, strategies as st
+from meshes import rigid_misfit
 
 import jaxinterp as ji
 
@@ -101,16 +103,6 @@ def _solve(interp: ji.Interpolator, ts) -> np.ndarray:
 
 def _size(X: np.ndarray) -> float:
     return float(np.abs(X - X.mean(axis=0)).max())
-
-
-def rigid_misfit(X: np.ndarray, Y: np.ndarray) -> float:
-    """`max |R (X - mean X) - (Y - mean Y)|` over the best rotation `R` (Procrustes), relative
-    to the size of `Y`."""
-    A, B = X - X.mean(axis=0), Y - Y.mean(axis=0)
-    U, _, Wt = np.linalg.svd(B.T @ A)
-    R = U @ Wt
-    assert np.linalg.det(R) > 0  # a rotation, never a reflection
-    return float(np.abs(A @ R.T - B).max()) / _size(Y)
 
 
 def _no_triangle_inequality_violations(V0, V1, blend, ts) -> bool:
@@ -194,16 +186,3 @@ def test_log_blended_metrics_of_real_jacobians_cor_3_2(pair, t):
         assert np.all((K_t >= 1 - 1e-12) & (K_t <= K * (1 + 1e-12)))
         lo, hi = np.minimum(1.0, D), np.maximum(1.0, D)
         assert np.all((D_t >= lo * (1 - 1e-12)) & (D_t <= hi * (1 + 1e-12)))
-
-
-def test_baxter_is_not_symmetric():
-    """Documented exception: Baxter's area-weighted Poisson solve uses the source's areas."""
-    rng = np.random.default_rng(1)
-    x, y = np.meshgrid(np.linspace(-0.5, 0.5, N), np.linspace(-0.5, 0.5, N))
-    V0 = np.stack([x.ravel(), y.ravel()], axis=1)
-    V1 = V0 + 0.3 * np.stack([V0[:, 0] ** 2, V0[:, 0] * V0[:, 1]], axis=1) @ rng.normal(size=(2, 2))
-    V1 = 1.5 * V1 @ _rotation(1.0).T
-    assert np.all(_areas(V1) > 0)
-    X = _solve(ji.Interpolator(V0, V1, F, realize="baxter"), [0.3])[0]
-    Y = _solve(ji.Interpolator(V1, V0, F, realize="baxter"), [0.7])[0]
-    assert rigid_misfit(X, Y) > 1e-5
