@@ -14,8 +14,8 @@ and for a spectral function `f` acting on the singular values (`J(t) = U f(Sigma
 The divided difference `(f(s1) - f(s2)) / (s1 - s2)` has the limit `f'(s)` when the two singular
 values meet (identity, rotations, similarities, conformal maps). Each blend evaluates it in a form
 without cancellation, and with a series branch behind a double `where` at `|b| -> 0`, so that values
-and gradients are finite and accurate everywhere `det J > 0`. This replaces a batched SVD, whose
-gradient is NaN at equal singular values (DESIGN.md, pitfall 1).
+and gradients are finite and accurate everywhere `det J > 0`. No batched SVD is used: its
+gradient divides by `s1^2 - s2^2`, so it is NaN at equal singular values.
 
 A symmetric positive-definite 2x2 metric `g` is handled in the same way through its eigenvalues
 `mu +- delta`, `mu = tr(g)/2`, `delta = |((g00 - g11) + 2 i g01) / 2|`.

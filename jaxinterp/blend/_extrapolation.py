@@ -20,7 +20,7 @@ Log blending is defined for every `t` in exact arithmetic: the blended Jacobian 
 - *Representability.* The soup's coordinates are those of the source scaled by up to
   `s_i^t`; while every `s_i^t` (and every blended edge-length ratio `(l1/l0)^t` of the
   edge-length realizations `bff`, `cetm`) lies in `[2^-E, 2^E]`, `E = WORKING_EXPONENT`, they
-  stay in the working range of `jaxinterp._scale` (products of up to six coordinates within
+  stay in the working range of `jaxinterp.geometry._scale` (products of up to six coordinates within
   about `1e+-231`) around the nearer end: `-E ln 2 / |ln s_i| < t < 1 + E ln 2 / |ln s_i|`.
 
 The tightest bounds over the faces give the range `(t_min, t_max)` of `Interpolator.t_range()`

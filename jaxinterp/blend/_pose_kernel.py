@@ -20,7 +20,7 @@ part of `log g`, so
 
     log D_w = sum_i w_i log D_i   (equality),      log K_w <= sum_i w_i log K_i   (triangle ineq.).
 
-**Complex form** (see `jaxinterp._blend`). With `J z = a z + b conj(z)` and `x = |b| / |a|`,
+**Complex form** (see `jaxinterp.blend._blend`). With `J z = a z + b conj(z)` and `x = |b| / |a|`,
 
     log S = l I + B,   l = log(det J) / 2,   B z = beta conj(z),
     beta = (atanh(x) / x) b conj(a) / |a|^2,   log K = 2 |beta|,   log D = 2 l,
@@ -31,7 +31,7 @@ are evaluated as functions of `x^2`, `y = |beta|^2` (series below a threshold), 
 gradients are finite at similarities.
 
 **Angles.** The rotation of pose `i` as a whole is `Theta_i = phi(P_i)`, the weighted best-fit
-rotation angle relative to the reference (`jaxinterp._align.rotation_angle`), in `(-pi, pi]`
+rotation angle relative to the reference (`jaxinterp.realize._align.rotation_angle`), in `(-pi, pi]`
 (`Theta_r = 0`). Each face's angle is unwrapped to the representative nearest its pose's angle:
 `theta_if = Theta_i + wrap(arg a_if - Theta_i)`, `wrap` into `[-pi, pi]`. The same rule, for
 every pose, relative to the same reference: consistent across poses and faces, and for two

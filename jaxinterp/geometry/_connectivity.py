@@ -1,8 +1,9 @@
 """The static, integer part of a mesh as JAX arrays: faces, edges, boundary and pins.
 
 Computed once per mesh in NumPy (`jaxinterp.mesh_topology`) and kept apart from the
-differentiable geometry. The arrays are pytree leaves, not constants closed over by `jit`
-(DESIGN.md, pitfall 9): the same compiled frame function serves every mesh of the same size.
+differentiable geometry. The arrays are pytree leaves, not constants closed over by `jit` (a
+closed-over array is baked into the compiled program, so every mesh would compile anew): the
+same compiled frame function serves every mesh of the same size.
 """
 
 import equinox as eqx

@@ -26,8 +26,8 @@ def cotangents(P: Float[Array, "F 3 2"]) -> Float[Array, "F 3"]:
     `cot(alpha_c) = <u, v> / (u x v)` with `u, v` the edges leaving corner `c`; the triangles
     must be counter-clockwise (positive area).
     """
-    # On coordinate arrays `(F, 3)`: XLA's CPU code is much slower (30x under `vmap`) on arrays
-    # whose minor axis is the size-2 coordinate axis.
+    # On coordinate arrays `(F, 3)`, not on `(F, 3, 2)`: XLA's CPU code is slow on arrays whose
+    # minor axis is the size-2 coordinate axis, most of all under `vmap` (docs/performance.md).
     x, y = P[..., 0], P[..., 1]
     ux, uy = jnp.roll(x, -1, axis=-1) - x, jnp.roll(y, -1, axis=-1) - y  # p_{c+1} - p_c
     vx, vy = jnp.roll(x, 1, axis=-1) - x, jnp.roll(y, 1, axis=-1) - y  # p_{c-1} - p_c

@@ -35,9 +35,8 @@ def _centroid_and_area(X: Float[Array, "V 2"], F: Int[Array, "F 3"]) -> tuple[Ar
 
     Computed on `X / s` and the centroid scaled back: exact, and free of overflow for any finite
     `X` (the weighted sum is of degree 3 in the coordinates). Written on coordinate arrays, with
-    the per-face terms kept apart from the sums (an optimization barrier): XLA's CPU code for
-    gathers fused into reductions is several times slower, most of all under `vmap` (the
-    centroid of 64 frames of 10k faces: 1.0 ms a frame before, 0.6 after).
+    the per-face terms kept apart from the sums (an optimization barrier), because XLA's CPU code
+    for gathers fused into reductions is slow, most of all under `vmap` (docs/performance.md).
     """
     s = power_of_two_scale(X).reshape(())
     x, y = X[:, 0][F] / s, X[:, 1][F] / s

@@ -26,12 +26,13 @@ interpolator's rigid alignment. For a planar intrinsic mesh (t = 0 or 1) every s
 `Omega = 0`, `u = 0`, the boundary closes, and the coordinates are harmonic, so the frame is the
 source or the target up to the CG tolerance.
 
-All solves are Jacobi-preconditioned CG (`jaxinterp.CG`) with implicit gradients, so a frame is
-`jit`-, `vmap`- and `grad`-able. BFF needs a disk: meshes with holes are refused with a
-`ValueError` when the realization is first traced (the first call of the interpolator), since the
-interpolator's constructor has no hook for the realization (`BFF.check(conn)` is that check, for
-callers who want it earlier). Blended lengths that break the triangle inequality raise at run time
-(`equinox` error naming the first face; see `jaxinterp._intrinsic`).
+Both solves go through `solver` (the host `jaxinterp.Cholesky` on the CPU, Jacobi-preconditioned
+`jaxinterp.CG` elsewhere) with implicit gradients, so a frame is `jit`-, `vmap`- and `grad`-able.
+BFF needs a disk: a mesh with holes is refused with a `ValueError` when the `Interpolator` is
+built, before anything is compiled (the constructor calls the realization's `check(conn)`, here
+`BFF.check`). Blended lengths that break the triangle
+inequality raise at run time (an `equinox` error naming the first face; see
+`jaxinterp.geometry._intrinsic`).
 """
 
 from typing import ClassVar
@@ -156,9 +157,10 @@ class BFF(AbstractRealization):
     **Arguments:** `solver`: the linear solver of the two solves (`jaxinterp.Cholesky` on the
     CPU, else `CG(rtol=1e-12)`).
 
-    **Raises:** `ValueError` when first called on a mesh with more than one boundary loop (BFF
-    here flattens disks); a run-time error mentioning "triangle inequality" when the blended
-    lengths of some face are not a triangle (log blending under strong angle distortion).
+    **Raises:** `ValueError` when the `Interpolator` is built on a mesh with more than one
+    boundary loop (`check`; BFF here flattens disks); a run-time error mentioning "triangle
+    inequality" when the blended lengths of some face are not a triangle (log blending under
+    strong angle distortion).
 
     Frame statistics: `cg_steps`, `converged`, `closure`, `max_scale_factor`,
     `triangle_inequality_violations` (the number of failing faces; always 0 in a frame that

@@ -13,31 +13,29 @@ convex energy of Springborn et al. (their Eq. 9, in the variables `u`, `lambda~ 
 `dE/du_i = 2 pi - (angle sum at i)` and its Hessian the cotan Laplacian of the current lengths
 (weights `(cot alpha + cot beta) / 2`), positive semi-definite. The energy stays convex and C^1
 past degeneracy when a face whose lengths break the triangle inequality gets the angles
-`(pi, 0, 0)` (`jaxinterp._intrinsic.corner_angles` does that), so a Newton step that overshoots
-is caught by the line search, not by a NaN.
+`(pi, 0, 0)` (`jaxinterp.geometry.corner_angles` does that), so a Newton step that overshoots is
+caught by the line search, not by a NaN.
 
-**Newton.** Starting from `u = 0`, each step solves `H d = -g` on the interior vertices with
-`newton_solver` (exactly by the host Cholesky on the CPU; an inexact Newton step by CG elsewhere),
-then backtracks `s = 1, 1/2, ...` until Armijo's condition `E(u + s d) <= E(u) + c s g.d`
-holds (with an allowance of a few ulps of the energy's magnitude, which is what decides near the
-optimum). It stops when the largest interior angle
-defect is below `atol` (radians).
+**Newton.** From `u = 0`, each step solves `H d = -g` on the interior vertices with
+`newton_solver` (the host Cholesky on the CPU; an inexact Newton step by CG elsewhere), then
+backtracks `s = 1, 1/2, ...` until Armijo's condition `E(u + s d) <= E(u) + c s g.d` holds (with
+an allowance of a few ulps of the energy's magnitude, which is what decides near the optimum). It
+stops when the largest interior angle defect is below `atol` (radians).
 
 **Gradients.** The loop runs on `stop_gradient` inputs; its result `u*` is refined by one more
-exact Newton step, `u = u* - H^{-1} g(u*, l)`. The derivative is the implicit function theorem's
-`du = -H(u, l)^{-1} (dg/dl) dl` (`g(u(l), l) = 0`), a `custom_jvp` whose rule is written with
-`u` (this function again), `H(u, l)` and `g(u, l)`, all differentiable: so the rule's own
-derivative is the second derivative of `u(l)`, with the terms of `H`'s dependence on `u` and `l`
-(which a Newton step with `u*` and `H` held fixed drops: its Hessian was 0.9% off). One linear
-solve (`jax.lax.custom_linear_solve`) per tangent; `jax.grad`, `jax.jvp`, `jax.hessian`, `vmap`.
+exact Newton step. The derivative is the implicit function theorem's `du = -H(u, l)^{-1} (dg/dl)
+dl` (`g(u(l), l) = 0`), a `custom_jvp` whose rule is written with `u` (this function again),
+`H(u, l)` and `g(u, l)`, all differentiable, so the rule's own derivative is the second
+derivative of `u(l)`, including the terms of `H`'s dependence on `u` and `l` that a Newton step
+with `u*` and `H` held fixed would drop. One linear solve (`jax.lax.custom_linear_solve`) per
+tangent; `jax.grad`, `jax.jvp`, `jax.hessian`, `vmap`.
 
-**Layout.** With flat, compatible lengths `l~` an isometric embedding exists (an immersion of the
-disk, or of the mesh with holes); it is exactly the minimizer of the LSCM energy with the cotan
-Laplacian of `l~` (its conformal energy is zero there), so `_lscm.lscm` with the interpolator's two
-pins lays it out up to a similarity. The frame is then scaled to the total (Heron) area of the
-blended intrinsic mesh and placed by the interpolator's rigid alignment. At t = 0 and t = 1 the
-blended mesh is already flat, Newton takes no step, and the frame is the source or the target.
-Meshes with holes are supported (`u = 0` on every boundary loop).
+**Layout.** With flat, compatible lengths `l~` an isometric embedding exists; it is the minimizer
+of the LSCM energy with the cotan Laplacian of `l~` (its conformal energy is zero there), so
+`jaxinterp.realize._lscm.lscm` with the interpolator's two pins lays it out up to a similarity,
+scaled to the total (Heron) area of the blended intrinsic mesh and placed by the interpolator's
+alignment. At t = 0 and t = 1 the blended mesh is already flat, Newton takes no step, and the
+frame is the source or the target. Meshes with holes are supported (`u = 0` on every loop).
 """
 
 import math

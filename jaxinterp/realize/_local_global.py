@@ -12,31 +12,28 @@ the initial embedding, and `Delta_cor` with the soup's angles is the global step
 - Energies: ARAP Eq. (19) `sum_f A_f ((s1 - 1)^2 + (s2 - 1)^2)`; AEAP Eq. (21)
   `sum_f A_f (s1/s2 + s2/s1) (sqrt(s1 s2) - 1)^2`, `A_f` the soup triangle's area.
 
-The iteration is a fixed point `x = G(x)` solved by `optimistix.fixed_point`. `G` is
-equivariant under rigid motions, which would make `I - dG/dx` singular (pitfall 3): the gauge is
-fixed inside `G` by removing the weighted mean and turning the best-fit rotation relative to the
-initial embedding to zero after every global step. The global step's CG is warm-started from the
-current iterate with a tolerance far below the outer one (pitfall 5).
+The iteration is a fixed point `x = G(x)` solved by `optimistix.fixed_point`. `G` commutes with
+rigid motions, so its fixed points would come in families along which `I - dG/dx` is singular:
+the gauge is fixed inside `G` by removing the weighted mean and turning the best-fit rotation
+relative to the initial embedding to zero after every global step. The global step's CG is
+warm-started from the current iterate with a tolerance far below the outer one, so that the outer
+stopping rule measures the iteration's step and not the inner solve's error.
 
 Derivatives (ARAP). The global step minimizes `E(x, T) = sum_f A_f ||J_f(x) - T_f||^2` (the
 cotangent form above is that sum), so the ARAP energy is `E(x) = min_T E(x, T)` and, by the
 envelope theorem, its gradient is `2 (Delta_cor x - b(T(x)))`: the Local/Global fixed point is
 a stationary point of Eq. (19), and `I - dG/dx = Delta_cor^-1 H` with `H` the (symmetric)
 Hessian of Eq. (19). `jax.grad` and `jax.jvp` solve `H mu = rhs` by conjugate gradients
-preconditioned with the frame's `Delta_cor` solve (`jaxinterp._implicit`), matrix-free (never a
-dense LU: DESIGN.md pitfall 4), instead of a backward pass through the iterations.
+preconditioned with the frame's `Delta_cor` solve (`jaxinterp.solve._implicit`), matrix-free
+(never a dense `2V x 2V` Jacobian and its LU), instead of a backward pass through the iterations.
 
 Derivatives (AEAP): none. Eq. (21) vanishes exactly on the area-preserving embeddings
-(`det J_f = 1` on every face), and at such an `x` the local step returns `T_f = J_f(x)`, whose
-divergence is `Delta_cor x`: every area-preserving embedding is a fixed point. A disk mesh has
-`2V - 3` shape coordinates against `F = 2V - B - 2` area constraints, so (the soup having one)
-the fixed points form a manifold of dimension `B - 1` (at a converged AEAP frame `I - dG/dx`
-has `B - 1` eigenvalues at zero: 59 of them on a 202-face figure with B = 60). The frame is the
-member of that family the Anderson iteration reaches from the LSCM start, a piecewise-smooth
-function of the inputs at best, with no implicit derivative; fixing the free directions would
-select another frame than the forward computes. So `jax.grad`, `jax.jvp`, `jax.hessian` of an
-AEAP frame raise `ValueError` when traced, naming AEAP, rather than return a derivative that
-finite differences contradict.
+(`det J_f = 1` on every face), and every one of them is a fixed point (the local step returns
+`T_f = J_f(x)`, whose divergence is `Delta_cor x`). A disk mesh has `2V - 3` shape coordinates
+against `F = 2V - B - 2` area constraints, so the fixed points form a manifold of dimension
+`B - 1`, and the frame, the member the Anderson iteration reaches from the LSCM start, has no
+implicit derivative. `jax.grad`, `jax.jvp`, `jax.hessian` of an AEAP frame raise `ValueError`
+when traced, naming AEAP, rather than return a derivative that finite differences contradict.
 """
 
 from typing import ClassVar, Literal
@@ -152,8 +149,8 @@ class LocalGlobal(AbstractRealization):
     - `rtol`: stop when an iteration moves no vertex by more than `rtol` times the frame's size
       (its largest coordinate about its centroid). Local/Global converges slowly along soft
       modes, so the frame's error can be far larger than the last step: the default 1e-9 keeps
-      finite differences of frames consistent with the implicit gradient on real meshes (at 1e-7
-      they were not).
+      finite differences of frames consistent with the implicit gradient on real meshes (1e-7
+      is too loose for that).
     - `max_steps`: the iteration cap. Not converging within it is reported in the frame's
       statistics (`"converged"`), and raised at run time when `throw`.
     - `accelerate`: Anderson acceleration (safeguarded, so the energy still never rises) when

@@ -9,10 +9,10 @@ a criterion that, unlike an element-wise one, does not stall on coordinates that
 `objective`, it keeps a step only when it does not raise the objective above that of the plain
 step, so a monotone iteration (such as Local/Global, whose energy never rises) stays monotone.
 Differentiation is not the solvers' concern: `solve_fixed_point` takes the adjoint. By default
-Local/Global (`jaxinterp._local_global`; `LocalGlobal(adjoint=...)` overrides it for ARAP) does
-not differentiate the iteration at all: ARAP's derivative is conjugate gradients on the Hessian
-of its energy (`jaxinterp._implicit`), and AEAP refuses derivatives (its fixed points are not
-isolated).
+Local/Global (`jaxinterp.realize.LocalGlobal`; `LocalGlobal(adjoint=...)` overrides it for ARAP)
+does not differentiate the iteration at all: ARAP's derivative is conjugate gradients on the
+Hessian of its energy (`jaxinterp.solve._implicit`), and AEAP refuses derivatives (its fixed
+points are not isolated).
 """
 
 from collections.abc import Callable
