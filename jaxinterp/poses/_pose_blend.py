@@ -1,9 +1,9 @@
 r"""`PoseBlend`: frames of several poses of one mesh blended by weights (beyond the paper, Sec. 8).
 
-The per-face blend and its bounds are those of `jaxinterp.blend._pose_kernel` (see its
-docstring: the log-Euclidean metric blend, the angle rule, the linear and sqrt blends for
-comparison). A frame's blended Jacobians make a triangle soup that any soup realization (LSCM, ARAP, AEAP)
-turns into vertices, unchanged; then the global rigid motion, the `Centroid` rule of
+The per-face blend and its bounds are those of `jaxinterp.blend._pose_kernel` (see its docstring:
+the log-Euclidean metric blend, the angle rule, the linear and sqrt blends for comparison). A
+frame's blended Jacobians make a triangle soup that any soup realization (LSCM, ARAP, AEAP) turns
+into vertices, unchanged; then the global rigid motion, the `Centroid` rule of
 `jaxinterp.realize._align` generalized: the realized shape is translated so that its area-weighted
 centroid is `sum_i w_i c(P_i)`, and turned so that its best-fit rotation relative to the
 reference is `sum_i w_i Theta_i` (`Theta_i` the rotation of pose `i`, `Theta_r = 0`).
