@@ -147,7 +147,7 @@ class ScipyLSCM:
         return np.angle(np.sum(self.w * np.conj(p) * q))
 
     def blend(self, t):
-        """Closed-form `U Sigma^t V^T` (DESIGN.md pitfall 1), with the `|b| -> 0` limit."""
+        """Closed-form `U Sigma^t V^T` with the `|b| -> 0` limit (no SVD: NaN gradients at s1 = s2)."""
         J = self.J
         a = 0.5 * ((J[:, 0, 0] + J[:, 1, 1]) + 1j * (J[:, 1, 0] - J[:, 0, 1]))
         b = 0.5 * ((J[:, 0, 0] - J[:, 1, 1]) + 1j * (J[:, 1, 0] + J[:, 0, 1]))
@@ -199,7 +199,7 @@ class ScipyLSCM:
         return c + np.sqrt(area / np.sum(signed_areas(X, self.F))) * (X - c)
 
     def align(self, X, t):
-        """The global rigid motion of the `Centroid` rule (DESIGN.md, Alg. 4 line 12)."""
+        """The global rigid motion of the `Centroid` rule (Alg. 4 line 12)."""
         c = area_centroid(X, self.F)
         a = t * self.theta - self.angle(X)
         R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])

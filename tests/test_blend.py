@@ -293,7 +293,7 @@ def test_log_distortions_are_geometric_cor_3_2(J, t):
 @given(J=jacobians, blend=st.sampled_from(BLENDS))
 def test_lagrange_property(J, blend):
     g = metric_of(J)
-    # t = 0: the identity metric; the Jacobian keeps the rotation U V^T of J (DESIGN.md pitfall 2)
+    # t = 0: the identity metric; the Jacobian keeps the rotation U V^T of J (`U Sigma^0 V^T`)
     np.testing.assert_allclose(np.asarray(blend_metrics(g, 0.0, blend)), np.eye(2), atol=1e-13)
     J0 = np.asarray(blend_jacobians(J, 0.0, blend))
     np.testing.assert_allclose(J0.T @ J0, np.eye(2), atol=1e-13)

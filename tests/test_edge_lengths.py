@@ -3,8 +3,8 @@
 
 References: libigl's intrinsic cotan matrix (`-igl.cotmatrix_intrinsic(l, F)` is our positive
 semi-definite Laplacian, with libigl's column convention `l[f, c]` = the edge opposite corner `c`),
-the planar meshes at t = 0 and t = 1 (both realizations must give them back exactly), the figures of
-DESIGN.md measured by an independent implementation (Fig. 3: curvature under conformal and Tutte
+the planar meshes at t = 0 and t = 1 (both realizations must give them back exactly), figures
+measured by an independent implementation (Fig. 3: curvature under conformal and Tutte
 deformations, triangle-inequality failures of log blending), and central finite differences.
 """
 
@@ -200,7 +200,7 @@ def test_curvature_vanishes_at_ends():
 
 @pytest.mark.parametrize("which", ["woody", "disk"])
 def test_log_blending_keeps_conformal_deformations_flat(which):
-    """Fig. 3 / DESIGN.md: for z -> exp(0.8 z) the log-blended intrinsic mesh stays nearly flat
+    """Fig. 3: for z -> exp(0.8 z) the log-blended intrinsic mesh stays nearly flat
     (woody, t = 0.5: 0.0025 deg) while linear (0.077 deg) and sqrt (0.043 deg) do not."""
     if which == "woody":
         V0, V1, F = _woody_conformal()
@@ -223,7 +223,7 @@ def test_log_blending_keeps_conformal_deformations_flat(which):
 
 
 def test_tutte_breaks_triangle_inequality_for_log_only(horse):
-    """Fig. 3 / DESIGN.md: coarse horse (area pi) -> Tutte embedding of equal area. Linear and
+    """Fig. 3: coarse horse (area pi) -> Tutte embedding of equal area. Linear and
     sqrt edge blending stay valid; log fails on 5 faces at t = 0.5 and 9 at t = 0.75, and the
     realizations refuse the frame, naming the first face."""
     F = horse["F"]

@@ -430,7 +430,7 @@ def test_gradient_on_the_horse():
 # The paper's ordering on a high-distortion deformation
 
 
-# DESIGN.md's reference figures (an independent SciPy implementation: 100 plain iterations from
+# Reference figures of an independent SciPy implementation (100 plain iterations from
 # LSCM; Baxter without angle unwrapping): mean |D_err| at t = 0.5, a check of size, not of value.
 REFERENCE_MEAN_D = {
     "woody-tutte": {
@@ -453,7 +453,7 @@ def test_log_blending_has_least_area_error(name):
     """Fig. 7, 9 and Sec. 7.1 on a Tutte embedding onto a circle of the mesh's area (t = 0.5).
 
     Baxter's flipped faces are printed, not asserted: flipping under high distortion is the
-    baseline's known behaviour (DESIGN.md's reference shows 26 on this horse without angle
+    baseline's known behaviour (the independent reference shows 26 on this horse without angle
     unwrapping).
     """
     V0, V1, F = pair(name)

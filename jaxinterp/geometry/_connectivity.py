@@ -1,9 +1,9 @@
 """The static, integer part of a mesh as JAX arrays: faces, edges, boundary and pins.
 
 Computed once per mesh in NumPy (`jaxinterp.mesh_topology`) and kept apart from the
-differentiable geometry. The arrays are pytree leaves, not constants closed over by `jit` (a
-closed-over array is baked into the compiled program, so every mesh would compile anew): the
-same compiled frame function serves every mesh of the same size.
+differentiable geometry. The arrays are pytree leaves, not constants closed over by `jit` (large
+index arrays closed over are constant-folded, which can take seconds to compile, and would make
+every mesh compile anew): the same compiled frame function serves every mesh of the same size.
 """
 
 import equinox as eqx

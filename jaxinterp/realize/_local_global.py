@@ -16,8 +16,8 @@ The iteration is a fixed point `x = G(x)` solved by `optimistix.fixed_point`. `G
 rigid motions, so its fixed points would come in families along which `I - dG/dx` is singular:
 the gauge is fixed inside `G` by removing the weighted mean and turning the best-fit rotation
 relative to the initial embedding to zero after every global step. The global step's CG is
-warm-started from the current iterate with a tolerance far below the outer one, so that the outer
-stopping rule measures the iteration's step and not the inner solve's error.
+warm-started from the current iterate with a tolerance far below the outer one: a looser inner
+solve returns its warm start unchanged and stalls the outer iteration.
 
 Derivatives (ARAP). The global step minimizes `E(x, T) = sum_f A_f ||J_f(x) - T_f||^2` (the
 cotangent form above is that sum), so the ARAP energy is `E(x) = min_T E(x, T)` and, by the
