@@ -147,7 +147,7 @@ class ScipyLSCM:
         return np.angle(np.sum(self.w * np.conj(p) * q))
 
     def blend(self, t):
-        """Closed-form `U Sigma^t V^T` with the `|b| -> 0` limit (an SVD has NaN gradients there)."""
+        """Closed-form `U Sigma^t V^T` with the `|b| -> 0` limit (an SVD has NaN gradients)."""
         J = self.J
         a = 0.5 * ((J[:, 0, 0] + J[:, 1, 1]) + 1j * (J[:, 1, 0] - J[:, 0, 1]))
         b = 0.5 * ((J[:, 0, 0] - J[:, 1, 1]) + 1j * (J[:, 1, 0] + J[:, 0, 1]))
