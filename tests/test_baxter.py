@@ -5,14 +5,15 @@ angles unwrapped along a face tree, realized by an area-weighted Poisson solve.
 References: the unwrapping against a sequential recursion along the tree; the polar blend against
 its closed form `R(t theta) ((1 - t) I + t S)` (blend="sqrt"); a rotated source, whose frames are
 the source turned by `t theta` (every face has the same rotation and no stretch); the endpoints
-on a strong deformation and on the horse pair; and the documented asymmetry (the Poisson solve
-is weighted by the source's areas). Its gradients against finite differences and the paper's
-ordering (LG-ARAP below Baxter in area error) are checked beside Local/Global, in
+on a strong deformation and on the horse pair; gradients against central differences; and the
+documented asymmetry (the Poisson solve is weighted by the source's areas). The paper's ordering
+(LG-ARAP below Baxter in area error) is checked beside Local/Global, in
 `tests/test_local_global.py`.
 """
 
 import functools
 
+import jax
 import jax.numpy as jnp
 import meshes
 import numpy as np
@@ -94,8 +95,8 @@ def _pair(name: str):
 @pytest.mark.parametrize("blend", ["linear", "sqrt", "log"])
 @pytest.mark.parametrize("name", ["small-strong", "horse"])
 def test_endpoints(name, blend):
-    # (with the small mesh's tight solver of tests/test_local_global.py, whose gradient check
-    # shares the compiled program)
+    # (the small mesh with a tight solver, as for the finite differences of `test_gradients`,
+    # which shares the compiled program)
     V0, V1, F = _pair(name)
     realize = ji.Baxter(solver=ji.CG(rtol=1e-13)) if name == "small-strong" else "baxter"
     frame = ji.Interpolator(V0, V1, F, blend=blend, realize=realize).solve(jnp.asarray(TIMES))
@@ -122,3 +123,47 @@ def test_baxter_is_not_symmetric():
     X = np.asarray(ji.Interpolator(V0, V1, F, realize="baxter")(jnp.asarray([0.3])))[0]
     Y = np.asarray(ji.Interpolator(V1, V0, F, realize="baxter")(jnp.asarray([0.7])))[0]
     assert meshes.rigid_misfit(X, Y) > 1e-5
+
+
+def test_gradients():
+    """`jax.grad` (implicit derivatives of the Poisson solve) against central differences.
+
+    A scalar loss `sum(W * frame)` (random `W`) at t = 0.4 on the 96-face disk under a moderate
+    deformation; directional derivatives along random directions for `V0` and `V1`.
+    """
+    V, F = meshes.disk(4)
+    V0, V1 = V, meshes.smooth_deformation(V, F, strength=0.5, angle=0.6, shift=(0.2, 0.1))
+    rng = np.random.default_rng(11)
+    W = jnp.asarray(rng.standard_normal(V0.shape))
+    dV0 = rng.uniform(-1, 1, V0.shape)
+    dV1 = rng.uniform(-1, 1, V0.shape)
+    t = 0.4
+    realize = ji.Baxter(solver=ji.CG(rtol=1e-13))
+
+    def loss(t, V0, V1):
+        frame = ji.Interpolator(V0, V1, F, blend="log", realize=realize).solve(t)
+        return jnp.sum(W * frame.vertices)
+
+    grad = jax.jit(jax.grad(loss, argnums=(0, 1, 2)))
+    g_t, g_0, g_1 = (np.asarray(g) for g in grad(jnp.asarray(t), jnp.asarray(V0), jnp.asarray(V1)))
+    assert all(np.all(np.isfinite(g)) for g in (g_t, g_0, g_1))
+
+    def batched(ts, V0, V1):  # three times in one call (test_endpoints' compiled program)
+        X = ji.Interpolator(V0, V1, F, blend="log", realize=realize)(jnp.asarray(ts))
+        return np.asarray(jnp.sum(W * X, axis=(1, 2)))
+
+    h = 1e-4
+    hv = 1e-4 * meshes.bbox_diagonal(V0)
+    Lt = batched((t - h, t + h, t), V0, V1)
+    fd = {
+        "t": (Lt[1] - Lt[0]) / (2 * h),
+        "V0": (batched((t,) * 3, V0 + hv * dV0, V1)[0] - batched((t,) * 3, V0 - hv * dV0, V1)[0])
+        / (2 * hv),
+        "V1": (batched((t,) * 3, V0, V1 + hv * dV1)[0] - batched((t,) * 3, V0, V1 - hv * dV1)[0])
+        / (2 * hv),
+    }
+    ad = {"t": float(g_t), "V0": float(np.sum(g_0 * dV0)), "V1": float(np.sum(g_1 * dV1))}
+    for k in fd:
+        err = abs(ad[k] - fd[k]) / abs(fd[k])
+        print(f"baxter d/d{k}: implicit {ad[k]:+.10e}  FD {fd[k]:+.10e}  rel {err:.1e}")
+        assert err <= 1e-4, k

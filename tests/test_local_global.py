@@ -1,4 +1,5 @@
-"""Local/Global ARAP and AEAP realization (Sec. 6.1.3) and the Baxter baseline (Sec. 7.2).
+"""Local/Global ARAP and AEAP realization (Sec. 6.1.3), compared with the Baxter baseline
+(Sec. 7.2; Baxter's own tests: `tests/test_baxter.py`).
 
 Acceptance criteria checked here:
 
@@ -49,7 +50,6 @@ TIMES = (0.0, 0.5, 1.0)
 SMALL_REALIZATIONS = {
     "arap": ji.LocalGlobal(mode="arap", rtol=1e-12, max_steps=2000),
     "aeap": ji.LocalGlobal(mode="aeap", rtol=1e-12, max_steps=2000),
-    "baxter": ji.Baxter(solver=ji.CG(rtol=1e-13)),
 }
 
 
@@ -271,7 +271,7 @@ def _grad(realize, W, t, V0, V1):
 
 
 # Central differences against the derivative (relative).
-FD_TOL = {"arap": 1e-4, "baxter": 1e-4}
+FD_TOL = {"arap": 1e-4}
 
 
 def test_aeap_refuses_derivatives():
@@ -305,7 +305,7 @@ def test_aeap_refuses_derivatives():
     assert np.isclose(float(g), float(loss(*args)), rtol=1e-12)
 
 
-@pytest.mark.parametrize("mode", ["arap", "baxter"])
+@pytest.mark.parametrize("mode", ["arap"])  # Baxter's: tests/test_baxter.py::test_gradients
 def test_gradients(mode):
     """Implicit-adjoint `jax.grad` against central differences and the unrolled iteration.
 
