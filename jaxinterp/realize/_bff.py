@@ -30,9 +30,8 @@ Both solves go through `solver` (the host `jaxinterp.Cholesky` on the CPU, Jacob
 `jaxinterp.CG` elsewhere) with implicit gradients, so a frame is `jit`-, `vmap`- and `grad`-able.
 BFF needs a disk: a mesh with holes is refused with a `ValueError` when the `Interpolator` is
 built, before anything is compiled (the constructor calls the realization's `check(conn)`, here
-`BFF.check`). Blended lengths that break the triangle
-inequality raise at run time (an `equinox` error naming the first face; see
-`jaxinterp.geometry._intrinsic`).
+`BFF.check`). Blended lengths that break the triangle inequality raise at run time (an `equinox`
+error naming the first face; see `jaxinterp.geometry._intrinsic`).
 """
 
 from typing import ClassVar

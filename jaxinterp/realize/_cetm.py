@@ -23,19 +23,20 @@ an allowance of a few ulps of the energy's magnitude, which is what decides near
 stops when the largest interior angle defect is below `atol` (radians).
 
 **Gradients.** The loop runs on `stop_gradient` inputs; its result `u*` is refined by one more
-exact Newton step. The derivative is the implicit function theorem's `du = -H(u, l)^{-1} (dg/dl)
-dl` (`g(u(l), l) = 0`), a `custom_jvp` whose rule is written with `u` (this function again),
-`H(u, l)` and `g(u, l)`, all differentiable, so the rule's own derivative is the second
-derivative of `u(l)`, including the terms of `H`'s dependence on `u` and `l` that a Newton step
-with `u*` and `H` held fixed would drop. One linear solve (`jax.lax.custom_linear_solve`) per
-tangent; `jax.grad`, `jax.jvp`, `jax.hessian`, `vmap`.
+exact Newton step, `u = u* - H^{-1} g(u*, l)`. The derivative is the implicit function theorem's
+`du = -H(u, l)^{-1} (dg/dl) dl` (`g(u(l), l) = 0`), a `custom_jvp` whose rule is written with `u`
+(this function again), `H(u, l)` and `g(u, l)`, all differentiable, so the rule's own derivative is
+the second derivative of `u(l)`, including the terms of `H`'s dependence on `u` and `l` that a
+Newton step with `u*` and `H` held fixed would drop. One linear solve
+(`jax.lax.custom_linear_solve`) per tangent; `jax.grad`, `jax.jvp`, `jax.hessian`, `vmap`.
 
-**Layout.** With flat, compatible lengths `l~` an isometric embedding exists; it is the minimizer
-of the LSCM energy with the cotan Laplacian of `l~` (its conformal energy is zero there), so
-`jaxinterp.realize._lscm.lscm` with the interpolator's two pins lays it out up to a similarity,
-scaled to the total (Heron) area of the blended intrinsic mesh and placed by the interpolator's
-alignment. At t = 0 and t = 1 the blended mesh is already flat, Newton takes no step, and the
-frame is the source or the target. Meshes with holes are supported (`u = 0` on every loop).
+**Layout.** With flat, compatible lengths `l~` an isometric embedding exists (an immersion of the
+disk, or of the mesh with holes); it is the minimizer of the LSCM energy with the cotan Laplacian
+of `l~` (its conformal energy is zero there), so `jaxinterp.realize._lscm.lscm` with the
+interpolator's two pins lays it out up to a similarity, scaled to the total (Heron) area of the
+blended intrinsic mesh and placed by the interpolator's alignment. At t = 0 and t = 1 the blended
+mesh is already flat, Newton takes no step, and the frame is the source or the target. Meshes with
+holes are supported (`u = 0` on every loop).
 """
 
 import math

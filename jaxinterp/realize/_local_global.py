@@ -31,8 +31,9 @@ Derivatives (AEAP): none. Eq. (21) vanishes exactly on the area-preserving embed
 (`det J_f = 1` on every face), and every one of them is a fixed point (the local step returns
 `T_f = J_f(x)`, whose divergence is `Delta_cor x`). A disk mesh has `2V - 3` shape coordinates
 against `F = 2V - B - 2` area constraints, so the fixed points form a manifold of dimension
-`B - 1`, and the frame, the member the Anderson iteration reaches from the LSCM start, has no
-implicit derivative. `jax.grad`, `jax.jvp`, `jax.hessian` of an AEAP frame raise `ValueError`
+`B - 1`. The frame is the member of that family the Anderson iteration reaches from the LSCM
+start, with no implicit derivative; fixing the free directions would select another frame than
+the forward computes. `jax.grad`, `jax.jvp`, `jax.hessian` of an AEAP frame raise `ValueError`
 when traced, naming AEAP, rather than return a derivative that finite differences contradict.
 """
 
