@@ -1,10 +1,12 @@
-"""Local/Global ARAP and AEAP realization (Sec. 6.1.3) and the Baxter baseline (Sec. 7.2).
+"""Local/Global ARAP and AEAP realization (Sec. 6.1.3), compared with the Baxter baseline
+(Sec. 7.2; Baxter's own tests: `tests/test_baxter.py`).
 
 Acceptance criteria checked here:
 
 - t = 0 and t = 1 give the source and the target (1e-7 of the bounding-box diagonal) for every
-  realization ("arap", "aeap", "baxter") and every blend, on a small generated mesh under a strong
-  smooth deformation (rotation 2 rad > pi/2) and on the coarse horse pair;
+  realization ("arap", "aeap"; "baxter" in `tests/test_baxter.py`) and every blend, on a small
+  generated mesh under a strong smooth deformation (rotation 2 rad > pi/2) and on the coarse
+  horse pair;
 - the ARAP and AEAP energies (Eq. 19, 21) never rise along the plain iteration on a real pair, and
   the accelerated default ends below its LSCM start;
 - with the soup of the source triangles (t = 0), N of our Local/Global steps are N iterations of
@@ -38,7 +40,7 @@ import jaxinterp as ji
 from jaxinterp.realize._local_global import local_global_energy
 
 BLENDS = ("linear", "sqrt", "log")
-MODES = ("arap", "aeap", "baxter")
+MODES = ("arap", "aeap")  # Baxter's endpoints: tests/test_baxter.py
 ENDPOINT_TOL = 1e-7  # relative to the bounding-box diagonal
 TIMES = (0.0, 0.5, 1.0)
 
@@ -48,7 +50,6 @@ TIMES = (0.0, 0.5, 1.0)
 SMALL_REALIZATIONS = {
     "arap": ji.LocalGlobal(mode="arap", rtol=1e-12, max_steps=2000),
     "aeap": ji.LocalGlobal(mode="aeap", rtol=1e-12, max_steps=2000),
-    "baxter": ji.Baxter(solver=ji.CG(rtol=1e-13)),
 }
 
 
@@ -270,7 +271,7 @@ def _grad(realize, W, t, V0, V1):
 
 
 # Central differences against the derivative (relative).
-FD_TOL = {"arap": 1e-4, "baxter": 1e-4}
+FD_TOL = {"arap": 1e-4}
 
 
 def test_aeap_refuses_derivatives():
@@ -304,7 +305,7 @@ def test_aeap_refuses_derivatives():
     assert np.isclose(float(g), float(loss(*args)), rtol=1e-12)
 
 
-@pytest.mark.parametrize("mode", ["arap", "baxter"])
+@pytest.mark.parametrize("mode", ["arap"])  # Baxter's: tests/test_baxter.py::test_gradients
 def test_gradients(mode):
     """Implicit-adjoint `jax.grad` against central differences and the unrolled iteration.
 
@@ -429,7 +430,7 @@ def test_gradient_on_the_horse():
 # The paper's ordering on a high-distortion deformation
 
 
-# DESIGN.md's reference figures (an independent SciPy implementation: 100 plain iterations from
+# Reference figures of an independent SciPy implementation (100 plain iterations from
 # LSCM; Baxter without angle unwrapping): mean |D_err| at t = 0.5, a check of size, not of value.
 REFERENCE_MEAN_D = {
     "woody-tutte": {
@@ -452,7 +453,7 @@ def test_log_blending_has_least_area_error(name):
     """Fig. 7, 9 and Sec. 7.1 on a Tutte embedding onto a circle of the mesh's area (t = 0.5).
 
     Baxter's flipped faces are printed, not asserted: flipping under high distortion is the
-    baseline's known behaviour (DESIGN.md's reference shows 26 on this horse without angle
+    baseline's known behaviour (the independent reference shows 26 on this horse without angle
     unwrapping).
     """
     V0, V1, F = pair(name)
