@@ -79,7 +79,7 @@ def _check_precision(realize: AbstractRealization) -> None:
     (`ValueError` naming the realization), and other solves lose digits (`UserWarning`)."""
     if jax.config.read("jax_enable_x64") or realize.supports_float32():
         return
-    solvers = [getattr(realize, k, None) for k in ("solver", "newton_solver")]
+    solvers = realize.solvers()
     name = type(realize).__name__
     if any(isinstance(s, Cholesky) for s in solvers):
         raise ValueError(
@@ -481,7 +481,7 @@ def _frame(interp: Interpolator, t: Array) -> Frame:
 
 def _throws(realization: AbstractRealization) -> bool:
     """Whether the realization raises on failure: its own `throw`, else its solver's."""
-    for owner in (realization, getattr(realization, "solver", None)):
+    for owner in (realization, *realization.solvers()):
         throw = getattr(owner, "throw", None)
         if isinstance(throw, bool):
             return throw
@@ -642,7 +642,7 @@ def _check_host_callbacks(interp: Interpolator, devices: tuple) -> None:
     (each device's callback waits for a transfer to the first CPU device, which is blocked in its
     own callback: seen for LSCM from ~10k faces, and for Local/Global at 2k faces even with
     `jax_cpu_enable_async_dispatch` off)."""
-    solvers = [getattr(interp.realization, k, None) for k in ("solver", "newton_solver")]
+    solvers = interp.realization.solvers()
     if (
         len(devices) > 1
         and all(d.platform == "cpu" for d in devices)

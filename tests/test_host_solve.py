@@ -194,7 +194,7 @@ def test_gradients_match_finite_differences(blob, backend, rng):
         return jnp.sum(W * x)
 
     def loss_lscm(w, p):
-        x, _ = lscm(type(L)(L.edges, w, L.n_vertices), conn, pins, p, options=chol)
+        x, _ = lscm(type(L)(L.edges, w, L.n_vertices), conn, pins, p, solver=chol)
         return jnp.sum(W * x)
 
     w0 = L.weights
@@ -225,7 +225,7 @@ def test_batched_parallel_path_equals_the_sequential_one(blob, rng, monkeypatch)
 
     def one_lscm(s, r):
         Ls = type(L)(L.edges, s * L.weights, L.n_vertices)
-        return lscm(Ls, conn, conn.pins, r[conn.pins], options=chol)[0]
+        return lscm(Ls, conn, conn.pins, r[conn.pins], solver=chol)[0]
 
     assert hs.host_threads() >= 1
     pool = _Counting(hs._pool())

@@ -47,10 +47,9 @@ from ._main import (
     _start_run,
     _write_animation,
 )
+from ._realize_names import realization_names
 
 SPLINES = ("bspline", "piecewise")
-SOUP_REALIZATIONS = ("lscm", "arap", "aeap")
-REALIZATIONS = ("lscm", "arap", "aeap", "baxter", "bff", "cetm")
 
 
 class _Solver:
@@ -158,11 +157,15 @@ def _animate(args: argparse.Namespace) -> int:
     paths = [pathlib.Path(p) for p in args.keys]
     if len(paths) < 2:
         raise InputError("animate needs at least 2 keyframes")
-    if args.spline == "bspline" and args.realize not in SOUP_REALIZATIONS:
-        raise InputError(
-            f"--spline bspline blends per face: --realize must be one of {SOUP_REALIZATIONS},"
-            f" got {args.realize}"
-        )
+    if args.spline == "bspline":
+        from ..realize import registry
+
+        soups = tuple(name for name, cls in registry().items() if cls.realizes_soup)
+        if args.realize not in soups:
+            raise InputError(
+                f"--spline bspline blends per face: --realize must be one of {soups} (a soup"
+                f" realization), got {args.realize}"
+            )
     times = _times(args, len(paths))
     n_frames = int(math.floor((times[-1] - times[0]) * args.fps + 1e-9)) + 1
     ts = times[0] + np.arange(n_frames) / args.fps
@@ -346,9 +349,9 @@ def add_parser(sub) -> None:
     a.add_argument("--blend", choices=BLENDS, default="log", help="the blending (default log)")
     a.add_argument(
         "--realize",
-        choices=REALIZATIONS,
+        choices=realization_names() or None,
         default="arap",
-        help="the realization (bspline: lscm, arap or aeap); default arap",
+        help="the realization, by name (bspline: a soup realization); default arap",
     )
     a.add_argument("--fps", type=_positive_float, default=10.0, help="frames per second")
     a.add_argument("--force", "-f", action="store_true", help="write into a non-empty folder")

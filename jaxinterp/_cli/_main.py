@@ -39,10 +39,10 @@ from collections.abc import Sequence
 from typing import Any
 
 from . import _run_record
+from ._realize_names import realization_names
 
 PROG = "jaxinterp"
 BLENDS = ("log", "linear", "sqrt")
-REALIZATIONS = ("lscm", "arap", "aeap", "baxter", "bff", "cetm")
 FRAME_RE = re.compile(r"^frame_\d{3,}\.(obj|off)$")
 
 
@@ -950,12 +950,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--realize",
-        choices=REALIZATIONS,
+        choices=realization_names() or None,
         default="arap",
-        help=(
-            "the realization: lscm, Local/Global arap or aeap, baxter (Baxter et al. 2008), or the "
-            "edge-length realizations bff and cetm; default arap"
-        ),
+        help="the realization, by its name in jaxinterp.realize.registry(); default arap",
     )
     p.add_argument(
         "--force",

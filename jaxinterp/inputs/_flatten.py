@@ -103,7 +103,7 @@ def _flatten(V3: Float[Array, "V 3"], conn: Connectivity, options: CG):
     a, b = conn.pins[0], conn.pins[1]
     d = jnp.linalg.norm(V3[b] - V3[a])
     pin_positions = jnp.stack([jnp.zeros(2, V3.dtype), jnp.stack([d, jnp.zeros((), V3.dtype)])])
-    X, stats = lscm(L, conn, conn.pins, pin_positions, options=options)
+    X, stats = lscm(L, conn, conn.pins, pin_positions, solver=options)
     area = jnp.sum(triangle_areas(P))
     X = normalize_area(X, conn.F, area)
     X = X - area_centroid(X, conn.F)

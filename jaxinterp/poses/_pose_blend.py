@@ -22,10 +22,8 @@ from ..geometry._face_errors import error_if_faces
 from ..geometry._mesh import check_pair, validate_faces
 from ..geometry._scale import working_scale
 from ..geometry._soup import soup_triangles
-from ..realize import AbstractRealization, realization
+from ..realize import AbstractRealization, realization, registry
 from ..realize._align import _rotate, area_centroid, lumped_areas, rotation_angle
-from ..realize._local_global import LocalGlobal
-from ..realize._lscm import LSCM
 from ..solve import _memory
 
 #: The weights of a call must sum to 1 to within this (absolute) tolerance.
@@ -64,8 +62,9 @@ class PoseBlend(eqx.Module):
     - `reference`: the index of the reference pose (the domain of the metrics; results depend on
       it, as the two-pose method depends on which pose is the source).
     - `blend`: `"log"`, `"linear"` or `"sqrt"`.
-    - `realize`: a soup realization: `"lscm"`, `"arap"`, `"aeap"`, or a `jaxinterp.LSCM` /
-      `jaxinterp.LocalGlobal` with its options.
+    - `realize`: a soup realization (`AbstractRealization.realizes_soup`): its name in
+      `jaxinterp.realize.registry()` (the built-in ones: `"lscm"`, `"arap"`, `"aeap"`), or the
+      realization object with its options (`jaxinterp.LSCM`, `jaxinterp.LocalGlobal`).
     - `check_memory`: as for `jaxinterp.Interpolator`.
 
     Calling `pb(w)` with weights `(P,)` gives the frame `(V, 2)`; with `(B, P)` the `B` frames
@@ -96,11 +95,12 @@ class PoseBlend(eqx.Module):
     ):
         self.blend = check_blend(blend)
         self.realization = realization(realize)
-        if not isinstance(self.realization, (LSCM, LocalGlobal)):
+        if not self.realization.realizes_soup:
+            soups = tuple(name for name, cls in registry().items() if cls.realizes_soup)
             raise ValueError(
-                "realize must be a soup realization ('lscm', 'arap', 'aeap', or a jaxinterp.LSCM"
-                f" / jaxinterp.LocalGlobal), got {type(self.realization).__name__}: pose blending"
-                " gives one Jacobian per face"
+                f"realize must be a soup realization (one of {soups}, or a realization whose"
+                f" class has realizes_soup = True), got {type(self.realization).__name__}: pose"
+                " blending gives one Jacobian per face"
             )
         self.check_memory = bool(check_memory)
         P = _as_poses(poses)

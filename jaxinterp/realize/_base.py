@@ -7,24 +7,45 @@ interpolator's alignment rule) and a dict of per-frame statistics. The strings a
 names (`names`), and `registry()` collects them from the subclasses.
 """
 
-import functools
-from collections.abc import Callable
+import dataclasses
 from typing import ClassVar
 
 import equinox as eqx
 from jaxtyping import Array, Float
 
+from ..solve._linear_solve import LinearSolver
+from ..solve._memory import MemoryModel
+
 
 class AbstractRealization(eqx.Module):
     """Base class of realizations; see the module docstring.
 
-    `blends_edge_lengths` (a class attribute) is True for the realizations that take the
-    edge-length blending of Alg. 3 (BFF, CETM), False for those that take the per-face blending
-    of Alg. 1/2: it tells the interpolator which quantities must stay positive when linear or
-    square-root blending extrapolates.
+    A subclass is a plug-in: it declares
+
+    - `names` (a class attribute): the strings that select it in `Interpolator(realize=...)`,
+      `PoseBlend`, `Keyframes` and the CLI's `--realize`, with the options `from_name(name)`
+      gives (default: the class's defaults); empty for a realization used only as an object;
+    - `memory_model()`: the model of the memory it needs (`jaxinterp.solve.MemoryModel`), which
+      `jaxinterp.solve.estimate_memory` and the memory checks of `Interpolator`, `PoseBlend` and
+      the command line use; `None` (the default) skips the check;
+    - `solvers()`: the linear solvers it uses (by default its fields holding one), from which
+      the memory model reads the host factor cache and the interpolator the float32 and
+      sharding rules of the host solver;
+    - its capabilities (class attributes): `blends_edge_lengths` and `realizes_soup`.
+
+    **Capabilities:**
+
+    - `blends_edge_lengths`: True for the realizations that take the edge-length blending of
+      Alg. 3 (BFF, CETM), False for those that take the per-face blending of Alg. 1/2: it tells
+      the interpolator which quantities must stay positive when linear or square-root blending
+      extrapolates.
+    - `realizes_soup`: True for a realization that reads of the interpolator only `conn`, `V0`
+      and the blended soup `soup(t)` (LSCM, Local/Global): it realizes any triangle soup, such
+      as the pose blend's (`jaxinterp.PoseBlend`, `Keyframes(spline="bspline")`).
     """
 
     blends_edge_lengths: ClassVar[bool] = False
+    realizes_soup: ClassVar[bool] = False
     #: The strings that name this realization in `Interpolator(realize=...)` and the CLI's
     #: `--realize` (with the options `from_name(name)` gives); empty for an unnamed one.
     names: ClassVar[tuple[str, ...]] = ()
@@ -39,6 +60,22 @@ class AbstractRealization(eqx.Module):
 
     def check(self, conn) -> None:
         """Raises `ValueError` if the mesh `conn` is one this realization does not support."""
+
+    def memory_model(self) -> MemoryModel | None:
+        """The model of the memory a run of this realization needs (with its options): an object
+        with a `name` (for messages) and `estimate(n_vertices, n_faces, n_frames, batch=...,
+        cache_size=...)` in bytes, such as a `jaxinterp.solve.MemoryModel` (the built-in
+        realizations return the models fitted to their measurements, `solve._memory.MODELS`).
+        `None`: no model, the memory checks skip this realization."""
+        return None
+
+    def solvers(self) -> tuple[LinearSolver, ...]:
+        """The linear solvers this realization uses (`jaxinterp.CG`, `jaxinterp.Cholesky`): by
+        default those of its fields that hold one, in field order. The memory model reads the
+        host solver's factor cache from them; the interpolator, whether the host solver runs
+        (float32, sharding over CPU devices)."""
+        fields = (getattr(self, f.name) for f in dataclasses.fields(self))
+        return tuple(v for v in fields if isinstance(v, LinearSolver))
 
     def supports_float32(self) -> bool:
         """Whether this realization, with its options, gives float32 frames within `1e-4` of the
@@ -55,27 +92,46 @@ def _subclasses(cls: type[AbstractRealization]) -> list[type[AbstractRealization
     return out
 
 
-def registry() -> dict[str, Callable[[], AbstractRealization]]:
-    """`name -> factory` of every realization class defined so far (its `names`).
+def registry() -> dict[str, type[AbstractRealization]]:
+    """`name -> class` of every realization class defined so far (its `names`), sorted by name;
+    `registry()[name].from_name(name)` is the realization with its default options.
 
-    Built from the subclasses of `AbstractRealization`, so a realization defined anywhere (a
-    plug-in) is known by its names as soon as its class exists; `jaxinterp.realize` imports the
-    built-in ones.
+    Built from the live subclasses of `AbstractRealization`, so a realization defined anywhere (a
+    plug-in) is known by its names as soon as its class exists, and no longer once it is gone;
+    `jaxinterp.realize` imports the built-in ones. A class defined again under the same module
+    and qualified name (a module reloaded, a notebook cell run again) replaces the earlier one.
+
+    **Raises:** `ValueError` when two different classes claim the same name.
     """
-    out: dict[str, Callable[[], AbstractRealization]] = {}
+    out: dict[str, type[AbstractRealization]] = {}
     for cls in _subclasses(AbstractRealization):
         for name in cls.__dict__.get("names", ()):
-            if name in out:
-                raise ValueError(f"two realizations are named {name!r}")
-            out[name] = functools.partial(cls.from_name, name)
-    return out
+            other = out.get(name)
+            if other is not None and _qualified(other) != _qualified(cls):
+                raise ValueError(
+                    f"two realizations are named {name!r}: {_qualified(other)} and"
+                    f" {_qualified(cls)}; give one of them other names"
+                )
+            out[name] = cls  # the later definition of one class replaces the earlier
+    return dict(sorted(out.items()))
+
+
+def _qualified(cls: type) -> str:
+    return f"{cls.__module__}.{cls.__qualname__}"
 
 
 def realization(realize: "str | AbstractRealization") -> AbstractRealization:
-    """The realization named by `realize` (with default options), or `realize` itself."""
+    """The realization named by `realize` (with default options), or `realize` itself.
+
+    **Raises:** `ValueError` listing the names of `registry()` when `realize` is neither a
+    realization nor one of them.
+    """
     if isinstance(realize, AbstractRealization):
         return realize
-    names = registry()
-    if realize not in names:
-        raise ValueError(f"realize must be one of {tuple(names)} or a realization, got {realize!r}")
-    return names[realize]()
+    classes = registry()
+    if not isinstance(realize, str) or realize not in classes:
+        raise ValueError(
+            f"realize must be one of {tuple(classes)} or a realization (a"
+            f" jaxinterp.AbstractRealization), got {realize!r}"
+        )
+    return classes[realize].from_name(realize)

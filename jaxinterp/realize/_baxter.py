@@ -23,6 +23,7 @@ from jaxtyping import Array, Float, Int
 from ..blend._blend import Blend, blend_jacobians
 from ..geometry._laplacian import cotangents, edge_laplacian, poisson_rhs, poisson_solve
 from ..solve._linear_solve import Cholesky, LinearSolver, default_solver
+from ..solve._memory import MODELS, MemoryModel
 from ._base import AbstractRealization
 
 
@@ -69,6 +70,9 @@ class Baxter(AbstractRealization):
     names: ClassVar[tuple[str, ...]] = ("baxter",)
 
     solver: LinearSolver = eqx.field(default_factory=default_solver)
+
+    def memory_model(self) -> MemoryModel:
+        return MODELS["baxter"]
 
     def supports_float32(self) -> bool:
         # One direct solve, factored and solved in float64 on the host whatever the dtype.

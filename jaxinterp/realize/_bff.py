@@ -52,6 +52,7 @@ from ..geometry._intrinsic import (
 )
 from ..geometry._laplacian import solve_pinned
 from ..solve._linear_solve import CG, LinearSolver, tight_solver
+from ..solve._memory import MODELS, MemoryModel
 from ._align import normalize_area
 from ._base import AbstractRealization
 
@@ -60,15 +61,15 @@ from ._base import AbstractRealization
 ANGLE_ATOL = 1e-14
 
 
-def angle_options(options: LinearSolver) -> LinearSolver:
+def angle_solver(solver: LinearSolver) -> LinearSolver:
     """For right-hand sides made of angles: a `CG`'s `atol` raised to `ANGLE_ATOL`."""
-    if not isinstance(options, CG):
-        return options
+    if not isinstance(solver, CG):
+        return solver
     return CG(
-        rtol=options.rtol,
-        atol=max(options.atol, ANGLE_ATOL),
-        max_steps=options.max_steps,
-        throw=options.throw,
+        rtol=solver.rtol,
+        atol=max(solver.atol, ANGLE_ATOL),
+        max_steps=solver.max_steps,
+        throw=solver.throw,
     )
 
 
@@ -105,7 +106,7 @@ def bff_flatten(
     ell: Float[Array, " E"],
     l_boundary: Float[Array, " B"],
     conn: Connectivity,
-    options: LinearSolver = CG(rtol=1e-12),
+    solver: LinearSolver = CG(rtol=1e-12),
 ) -> tuple[Float[Array, "V 2"], dict[str, Array]]:
     r"""Flattens the intrinsic mesh with edge lengths `ell` by BFF, `u_B = 0` (module docstring).
 
@@ -117,7 +118,7 @@ def bff_flatten(
       conn.boundary_next[p]` (the same numbers as in `ell`, passed separately because the edge of
       a segment is not looked up inside the computation).
     - `conn`: the connectivity; a single boundary loop.
-    - `options`: the linear solver of both solves (`jaxinterp.CG` or `jaxinterp.Cholesky`). With
+    - `solver`: the linear solver of both solves (`jaxinterp.CG` or `jaxinterp.Cholesky`). With
       CG, the scale-factor solve, whose right-hand side is made of angle defects (scale-free, and
       at rounding level for a planar mesh), also stops at an absolute residual of `ANGLE_ATOL`
       radians.
@@ -131,12 +132,12 @@ def bff_flatten(
     free = interior_mask(conn, ell.dtype)
     omega = free * (2 * jnp.pi - theta)
     L = intrinsic_laplacian(lengths, conn)
-    u, s1 = solve_pinned(L, conn.boundary, -omega, options=angle_options(options))
+    u, s1 = solve_pinned(L, conn.boundary, -omega, options=angle_solver(solver))
     b = conn.boundary
     k = (jnp.pi - theta)[b] + L.mv(u)[b]
     Xb, closure = boundary_curve(k, l_boundary)
     fixed = jnp.zeros((conn.n_vertices, 2), dtype=ell.dtype).at[b].set(Xb)
-    Xi, s2 = solve_pinned(L, conn.boundary, -L.mv(fixed), options=options)
+    Xi, s2 = solve_pinned(L, conn.boundary, -L.mv(fixed), options=solver)
     X = Xi + fixed
     stats = {
         "cg_steps": s1.steps + s2.steps,
@@ -170,6 +171,9 @@ class BFF(AbstractRealization):
     blends_edge_lengths: ClassVar[bool] = True
     solver: LinearSolver = eqx.field(default_factory=tight_solver)
 
+    def memory_model(self) -> MemoryModel:
+        return MODELS["bff"]
+
     def check(self, conn: Connectivity) -> None:
         """Raises `ValueError` unless the mesh has exactly one boundary loop."""
         nb, no = conn.boundary.shape[0], conn.outer_loop.shape[0]
@@ -184,7 +188,7 @@ class BFF(AbstractRealization):
         conn = interp.conn
         seg = jnp.stack([conn.boundary, conn.boundary_next], axis=1)
         (l_t, _), (ell, lb) = safe_blended_lengths(interp, t, [conn.edges, seg])
-        X, stats = bff_flatten(ell, lb, conn, self.solver)
+        X, stats = bff_flatten(ell, lb, conn, solver=self.solver)
         X = normalize_area(X, conn.F, jnp.sum(heron_areas(corner_lengths(ell, conn.face_edges))))
         X, bad = check_triangle_inequality(X, corner_lengths(l_t, conn.face_edges))
         stats["triangle_inequality_violations"] = jnp.sum(bad)

@@ -61,10 +61,11 @@ from ..geometry._intrinsic import (
 )
 from ..geometry._laplacian import EdgeLaplacian, solve_pinned
 from ..solve._linear_solve import CG, Cholesky, LinearSolver, tight_solver
+from ..solve._memory import MODELS, MemoryModel
 from ..solve._options import check_integer, check_tolerance
 from ._align import normalize_area
 from ._base import AbstractRealization
-from ._bff import angle_options, interior_mask
+from ._bff import angle_solver, interior_mask
 from ._lscm import lscm
 
 
@@ -267,7 +268,7 @@ def cetm_scale_factors(
     `(u, stats)`."""
     newton_options = dict(atol=atol, max_steps=max_steps, newton_solver=newton_solver)
     u, stats = _flat_scale_factors(
-        ell, conn, newton_options=newton_options, solver=angle_options(solver)
+        ell, conn, newton_options=newton_options, solver=angle_solver(solver)
     )
     if throw:
         u = eqx.error_if(
@@ -322,6 +323,9 @@ class CETM(AbstractRealization):
         check_tolerance("CETM", "atol", self.atol)
         check_integer("CETM", "max_steps", self.max_steps, 1)
 
+    def memory_model(self) -> MemoryModel:
+        return MODELS["cetm"]
+
     def __call__(self, interp, t):
         conn = interp.conn
         (l_t,), (ell,) = safe_blended_lengths(interp, t, [conn.edges])
@@ -336,7 +340,7 @@ class CETM(AbstractRealization):
         )
         flat = corner_lengths(_scaled_lengths(ell, u, conn), conn.face_edges)
         L = intrinsic_laplacian(flat, conn)
-        X, st = lscm(L, conn, conn.pins, interp.V0[conn.pins], x0=interp.V0, options=self.solver)
+        X, st = lscm(L, conn, conn.pins, interp.V0[conn.pins], x0=interp.V0, solver=self.solver)
         X = normalize_area(X, conn.F, jnp.sum(heron_areas(corner_lengths(ell, conn.face_edges))))
         X, bad = check_triangle_inequality(X, corner_lengths(l_t, conn.face_edges))
         X, bad_flat = check_triangle_inequality(X, flat)

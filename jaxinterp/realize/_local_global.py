@@ -61,6 +61,7 @@ from ..geometry._soup import triangle_areas
 from ..solve._fixed_point import Anderson, FixedPointIteration, solve_fixed_point
 from ..solve._implicit import StationaryProblem, stationary_point
 from ..solve._linear_solve import LinearSolver, tight_solver
+from ..solve._memory import MODELS, MemoryModel
 from ..solve._options import check_integer, check_tolerance
 from ._align import normalize_area
 from ._base import AbstractRealization
@@ -183,6 +184,7 @@ class LocalGlobal(AbstractRealization):
     """
 
     names: ClassVar[tuple[str, ...]] = ("arap", "aeap")
+    realizes_soup: ClassVar[bool] = True
 
     @classmethod
     def from_name(cls, name: str) -> "LocalGlobal":
@@ -213,6 +215,9 @@ class LocalGlobal(AbstractRealization):
                 "points are not isolated: see jaxinterp._local_global), so it takes no adjoint"
             )
 
+    def memory_model(self) -> MemoryModel:
+        return MODELS[self.mode]
+
     def fixed_point_solver(self) -> optx.AbstractFixedPointSolver:
         """The outer iteration: `Anderson` (accelerated) or plain `FixedPointIteration`."""
         if not self.accelerate:
@@ -237,9 +242,7 @@ class LocalGlobal(AbstractRealization):
         P = interp.soup(t)
         cot = cotangents(P)
         L = edge_laplacian(cot, conn.face_edges, conn.edges, conn.n_vertices)
-        X0, stats = lscm(
-            L, conn, conn.pins, interp.V0[conn.pins], x0=interp.V0, options=self.solver
-        )
+        X0, stats = lscm(L, conn, conn.pins, interp.V0[conn.pins], x0=interp.V0, solver=self.solver)
         X0 = normalize_area(X0, conn.F, jnp.sum(triangle_areas(P)))
         w = (
             jnp.zeros(conn.n_vertices, dtype=P.dtype)

@@ -28,6 +28,7 @@ from ..geometry._laplacian import EdgeLaplacian, corner_laplacian
 from ..geometry._soup import triangle_areas
 from ..solve._host_solve import host_spd_solve
 from ..solve._linear_solve import CG, Cholesky, LinearSolver, SolveStats, default_solver, spd_solve
+from ..solve._memory import MODELS, MemoryModel
 from ._align import normalize_area
 from ._base import AbstractRealization
 
@@ -59,7 +60,7 @@ def lscm(
     pin_positions: Float[Array, "2 2"],
     *,
     x0: Float[Array, "V 2"] | None = None,
-    options: LinearSolver = CG(),
+    solver: LinearSolver = CG(),
 ) -> tuple[Float[Array, "V 2"], SolveStats]:
     r"""Minimizes the conformal energy `E_C` with two vertices pinned.
 
@@ -71,7 +72,7 @@ def lscm(
     - `L`: the Laplacian (the corner Laplacian `Delta_cor` of a soup, or a cotan Laplacian).
     - `conn`: the mesh connectivity (for the boundary loops).
     - `pins`: two distinct vertex indices; `pin_positions` `(2, 2)` their positions.
-    - `x0`: warm start (CG only); `options`: `jaxinterp.CG` or `jaxinterp.Cholesky`.
+    - `x0`: warm start (CG only); `solver`: `jaxinterp.CG` or `jaxinterp.Cholesky`.
 
     **Returns:** `(u, stats)`, `u` of shape `(V, 2)`. The result is exact up to a similarity
     of the pins: moving them by a similarity moves the solution by the same similarity.
@@ -97,7 +98,7 @@ def lscm(
         boundary_next=conn.boundary_next,
         boundary_prev=conn.boundary_prev,
     )
-    v, stats = spd_solve(matvec, rhs, diagonal=diag, x0=start, options=options, host=host)
+    v, stats = spd_solve(matvec, rhs, diagonal=diag, x0=start, options=solver, host=host)
     return free * v + fixed, stats
 
 
@@ -114,8 +115,12 @@ class LSCM(AbstractRealization):
     """
 
     names: ClassVar[tuple[str, ...]] = ("lscm",)
+    realizes_soup: ClassVar[bool] = True
 
     solver: LinearSolver = eqx.field(default_factory=default_solver)
+
+    def memory_model(self) -> MemoryModel:
+        return MODELS["lscm"]
 
     def supports_float32(self) -> bool:
         # One direct solve, factored and solved in float64 on the host whatever the dtype.
@@ -125,7 +130,7 @@ class LSCM(AbstractRealization):
         P = interp.soup(t)
         conn = interp.conn
         L = corner_laplacian(P, conn)
-        X, stats = lscm(L, conn, conn.pins, interp.V0[conn.pins], x0=interp.V0, options=self.solver)
+        X, stats = lscm(L, conn, conn.pins, interp.V0[conn.pins], x0=interp.V0, solver=self.solver)
         X = normalize_area(X, conn.F, jnp.sum(triangle_areas(P)))
         return X, {
             "cg_steps": stats.steps,

@@ -10,5 +10,6 @@ from ._fixed_point import Anderson as Anderson, FixedPointIteration as FixedPoin
 from ._linear_solve import CG as CG, Cholesky as Cholesky, SolveStats as SolveStats
 from ._memory import (
     InsufficientMemoryError as InsufficientMemoryError,
+    MemoryModel as MemoryModel,
     estimate_memory as estimate_memory,
 )

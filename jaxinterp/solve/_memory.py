@@ -23,6 +23,11 @@ batches of 4 and 8 frames, and 4-12 frames solved one after another, see `CALIBR
   the same for every frame, so `D = 0`): a 256-frame run of LSCM at 100k faces keeps 8 frames'
   factors, about 0.6 GB (`Cholesky(cache_size=1)` keeps one).
 
+Each realization declares its model (`AbstractRealization.memory_model()`: the built-in ones
+return those of `MODELS`, fitted here; a plug-in returns its own `MemoryModel`, or `None` to
+skip the checks) and its solvers (`solvers()`, where the factor cache is read): this module
+knows no realization.
+
 The model is rough: it reproduces its calibration points within 20% (`tests/test_memory.py`;
 they are also the data it was fitted to), it depends on the mesh's shape only through its size,
 and with the `CG` solver (accelerators) there is no factor cache (`D = 0`) while the working
@@ -52,7 +57,10 @@ import re
 __all__ = [
     "CALIBRATION",
     "ENV_LIMIT",
+    "DEFAULT_CACHE_SIZE",
     "InsufficientMemoryError",
+    "MODELS",
+    "MemoryModel",
     "available_memory",
     "check_interpolation_memory",
     "check_memory",
@@ -68,24 +76,60 @@ _MB = 1024**2
 
 
 @dataclasses.dataclass(frozen=True)
-class _Model:
-    fixed: float  # A, bytes
-    per_face: float  # B, bytes per face, one frame
-    per_batched_frame: float  # C, bytes per face per further frame in one call
-    factors: float  # D, bytes per face of one frame's cached factorizations
-    factorizations_per_frame: int
+class MemoryModel:
+    """The memory model of a realization (see the module docstring for the formula).
+
+    A realization declares its model (`AbstractRealization.memory_model()`); the built-in ones
+    return those of `MODELS`, fitted to `CALIBRATION`. A plug-in may return one of these with its
+    own coefficients, or any object with a `name` and an `estimate` method of the same signature.
+
+    **Fields** (bytes): `name` (how messages name the job), `fixed` (`A`), `per_face` (`B`, one
+    frame), `per_batched_frame` (`C`, per face and further frame of one call), `factors` (`D`,
+    per face, one frame's cached factorizations) and `factorizations_per_frame`.
+    """
+
+    name: str
+    fixed: float
+    per_face: float
+    per_batched_frame: float
+    factors: float
+    factorizations_per_frame: int = 1
+
+    def estimate(
+        self, n_vertices: int, n_faces: int, n_frames: int, *, batch: int, cache_size: int | None
+    ) -> int:
+        """The bytes `n_frames` frames add to the peak, `batch` per call (`1 <= batch <=
+        n_frames`), with a host factor cache of `cache_size` factorizations (`None`: the solver
+        keeps none, as `CG`)."""
+        n = max(n_faces, 2 * n_vertices)
+        if cache_size is None:
+            cached_frames, factors = 1, 0.0  # CG: no factorizations kept
+        else:
+            from ._host_solve import RETAIN  # a pattern keeps max(RETAIN, 2 batch) of them
+
+            per_frame = self.factorizations_per_frame
+            cap = max(1, min(cache_size // per_frame, max(RETAIN, 2 * batch)))
+            cached_frames, factors = min(n_frames, cap), self.factors
+        total = self.fixed + n * (self.per_face + self.per_batched_frame * (batch - 1))
+        total += n * factors * (cached_frames - 1)
+        return int(total)
 
 
-# Fitted to CALIBRATION (relative least squares, rounded up a little; C of Baxter, BFF and CETM,
-# which have no batched calibration point, from LSCM).
-_MODELS = {
-    "lscm": _Model(175e6, 2200, 300, 800, 1),
-    "arap": _Model(285e6, 2300, 950, 1200, 2),
-    "aeap": _Model(285e6, 2300, 950, 1200, 2),
-    "baxter": _Model(195e6, 1060, 300, 0, 1),
-    "bff": _Model(235e6, 940, 300, 375, 1),
-    "cetm": _Model(255e6, 5400, 1000, 680, 10),
+#: The models fitted to `CALIBRATION` (relative least squares, rounded up a little; `C` of
+#: Baxter, BFF and CETM, which have no batched calibration point, from LSCM), by the name of the
+#: built-in realization (and mode) measured; each built-in realization's `memory_model()` is one.
+MODELS: dict[str, MemoryModel] = {
+    "lscm": MemoryModel("lscm", 175e6, 2200, 300, 800, 1),
+    "arap": MemoryModel("arap", 285e6, 2300, 950, 1200, 2),
+    "aeap": MemoryModel("aeap", 285e6, 2300, 950, 1200, 2),
+    "baxter": MemoryModel("baxter", 195e6, 1060, 300, 0, 1),
+    "bff": MemoryModel("bff", 235e6, 940, 300, 375, 1),
+    "cetm": MemoryModel("cetm", 255e6, 5400, 1000, 680, 10),
 }
+
+#: The factorizations `Cholesky()` keeps by default (its `cache_size`): the cache a model taken by
+#: name assumes.
+DEFAULT_CACHE_SIZE = 256
 
 #: The measurements the model is fitted to: `(realize, n_vertices, n_faces, n_frames, batch,
 #: growth of the peak RSS in bytes)`. `n_frames > batch` means frames solved one call after
@@ -128,27 +172,27 @@ class InsufficientMemoryError(ValueError, MemoryError):
         self.available = available
 
 
-def _model_and_cache(realize) -> tuple[str, _Model, int | None]:
-    """The model of `realize` (a name or a realization object) and its factor cache size
-    (`None` when the solver caches no factorizations)."""
-    if isinstance(realize, str):
-        if realize not in _MODELS:
-            raise ValueError(f"realize must be one of {tuple(_MODELS)}, got {realize!r}")
-        return realize, _MODELS[realize], 256
-    from ..realize._baxter import Baxter
-    from ..realize._bff import BFF
-    from ..realize._cetm import CETM
-    from ..realize._local_global import LocalGlobal
-    from ..realize._lscm import LSCM
+def _model_and_cache(realize) -> tuple[MemoryModel, int | None]:
+    """The memory model of `realize` and its factor cache size (`None` when its solvers cache no
+    factorizations): `realize` is a realization (its `memory_model()` and `solvers()`), a
+    `MemoryModel` (the default solver's cache), or the name of one of `MODELS`."""
     from ._linear_solve import Cholesky
 
-    kinds: dict[type, str] = {LSCM: "lscm", Baxter: "baxter", BFF: "bff", CETM: "cetm"}
-    name = realize.mode if isinstance(realize, LocalGlobal) else kinds.get(type(realize))
-    if name is None:
+    if isinstance(realize, str):
+        if realize not in MODELS:
+            raise ValueError(
+                f"realize must be one of {tuple(MODELS)} (the calibrated models, by name), a"
+                f" realization object or a MemoryModel, got {realize!r}"
+            )
+        return MODELS[realize], DEFAULT_CACHE_SIZE
+    if isinstance(realize, MemoryModel):
+        return realize, DEFAULT_CACHE_SIZE
+    declare = getattr(type(realize), "memory_model", None)
+    model = None if declare is None else realize.memory_model()
+    if model is None:
         raise ValueError(f"no memory model for the realization {type(realize).__name__}")
-    solvers = [getattr(realize, a, None) for a in ("solver", "newton_solver")]
-    caches = [s.cache_size for s in solvers if isinstance(s, Cholesky)]
-    return name, _MODELS[name], (max(caches) if caches else None)
+    caches = [s.cache_size for s in realize.solvers() if isinstance(s, Cholesky)]
+    return model, (max(caches) if caches else None)
 
 
 def estimate_memory(
@@ -166,14 +210,19 @@ def estimate_memory(
     **Arguments:**
 
     - `n_vertices`, `n_faces`: the mesh's size.
-    - `realize`: `"lscm"`, `"arap"`, `"aeap"`, `"baxter"`, `"bff"`, `"cetm"` or a realization
-      object (its `Cholesky(cache_size=...)` is taken into account; a `CG` solver keeps no
-      factors).
+    - `realize`: a realization object, whose `memory_model()` is used (and its
+      `Cholesky(cache_size=...)` taken into account; a `CG` solver keeps no factors); or a
+      `MemoryModel`, or the name of one of `MODELS` (`"lscm"`, `"arap"`, `"aeap"`, `"baxter"`,
+      `"bff"`, `"cetm"`: the built-in realizations with the default host solver). For a plug-in
+      known by name, pass `jaxinterp.realize.realization(name)`.
     - `n_frames`: how many frames the interpolator solves in all (their factorizations stay
       cached).
     - `batch`: frames per call (one `vmap`-ed computation); default `n_frames` (all at once).
 
     **Returns:** the estimate in bytes (an `int`).
+
+    **Raises:** `ValueError` for sizes out of range, an unknown model name, or a realization
+    without a memory model.
     """
     n_vertices, n_faces, n_frames = int(n_vertices), int(n_faces), int(n_frames)
     if n_vertices < 3 or n_faces < 1:
@@ -183,18 +232,8 @@ def estimate_memory(
     batch = n_frames if batch is None else min(int(batch), n_frames)
     if batch < 1:
         raise ValueError(f"batch must be at least 1, got {batch}")
-    _, m, cache = _model_and_cache(realize)
-    n = max(n_faces, 2 * n_vertices)
-    if cache is None:
-        cached_frames, factors = 1, 0.0  # CG: no factorizations kept
-    else:
-        from ._host_solve import RETAIN  # a pattern keeps max(RETAIN, 2 batch) factorizations
-
-        cap = max(1, min(cache // m.factorizations_per_frame, max(RETAIN, 2 * batch)))
-        cached_frames, factors = min(n_frames, cap), m.factors
-    total = m.fixed + n * (m.per_face + m.per_batched_frame * (batch - 1))
-    total += n * factors * (cached_frames - 1)
-    return int(total)
+    model, cache = _model_and_cache(realize)
+    return int(model.estimate(n_vertices, n_faces, n_frames, batch=batch, cache_size=cache))
 
 
 def available_memory() -> int:
@@ -282,7 +321,7 @@ def check_memory(
         raise InsufficientMemoryError(
             f"{job} needs about {_gb(estimate)} of memory, more than the {_gb(available)}"
             f" available{where}: {advice or _ADVICE} (estimate from"
-            " jaxinterp._memory.estimate_memory, a rough model; to skip the check,"
+            " jaxinterp.solve.estimate_memory, a rough model; to skip the check,"
             f" {_SKIP if advice is None else f'set {ENV_LIMIT}=off'})",
             needed=estimate,
             available=available,
@@ -304,7 +343,7 @@ def check_interpolation_memory(
 
     The memory taken as available is `available` if given, else the value of
     `JAXINTERP_MEMORY_LIMIT`, else `available_memory()`. Nothing is checked when the variable is
-    `"off"` or when `realize` has no memory model (a realization defined outside jaxinterp);
+    `"off"` or when `realize` has no memory model (its `memory_model()` is `None`);
     sizes `estimate_memory` refuses (fewer than 3 vertices, no face) are left to the mesh checks.
 
     `extra`: bytes the caller holds besides (e.g. the command line's per-frame records), added to
@@ -323,7 +362,7 @@ def check_interpolation_memory(
         if limit is not None:
             available, source = limit, f"{ENV_LIMIT}={os.environ[ENV_LIMIT].strip()}"
     try:
-        name, _, _ = _model_and_cache(realize)
+        name = _model_and_cache(realize)[0].name
         estimate = estimate_memory(n_vertices, n_faces, realize, n_frames, batch=batch)
     except ValueError:
         return None
