@@ -13,9 +13,11 @@ import meshes
 import pytest
 
 import jaxinterp as ji
+from jaxinterp.realize import realization
 from jaxinterp.solve._memory import (
     CALIBRATION,
     ENV_LIMIT,
+    MODELS,
     InsufficientMemoryError,
     available_memory,
     check_interpolation_memory,
@@ -24,7 +26,7 @@ from jaxinterp.solve._memory import (
     memory_limit,
 )
 
-REALIZATIONS = ("lscm", "arap", "aeap", "baxter", "bff", "cetm")
+REALIZATIONS = tuple(MODELS)  # the calibrated models: one per built-in realization (and mode)
 
 
 @pytest.mark.parametrize("case", CALIBRATION, ids=lambda c: f"{c[0]}-{c[2]}-{c[3]}x{c[4]}")
@@ -64,6 +66,28 @@ def test_the_factor_cache_is_bounded_in_long_runs():
     assert estimate_memory(100, 150, ji.LocalGlobal(mode="aeap")) == estimate_memory(
         100, 150, "aeap"
     )
+
+
+@pytest.mark.parametrize("name", REALIZATIONS)
+def test_each_built_in_realization_declares_its_model(name):
+    # the realization of that name (default options: the host solver on the CPU) declares the
+    # model fitted to its measurements, and its solvers' factor cache is the default one
+    realize = realization(name)
+    assert realize.memory_model() is MODELS[name]
+    assert estimate_memory(51_117, 100_890, realize, 12, batch=1) == estimate_memory(
+        51_117, 100_890, name, 12, batch=1
+    )
+
+
+def test_the_factor_cache_is_read_from_the_solvers():
+    # CETM: about 10 factorizations a frame; with cache_size=20 the factors of 2 frames stay
+    cetm = ji.CETM(newton_solver=ji.CG(), solver=ji.Cholesky(cache_size=20))
+    assert cetm.solvers() == (ji.CG(), ji.Cholesky(cache_size=20))
+    m, n = MODELS["cetm"], max(100_890, 2 * 51_117)  # n = max(F, 2 V)
+    expected = int(m.fixed + n * m.per_face + n * m.factors * (2 - 1))
+    assert estimate_memory(51_117, 100_890, cetm, 256, batch=1) == expected
+    assert ji.LSCM(solver=ji.CG()).solvers() == (ji.CG(),)
+    assert ji.LocalGlobal().solvers() == (ji.LocalGlobal().solver,)
 
 
 def test_check_memory_refuses_what_does_not_fit():
