@@ -76,6 +76,6 @@ def test_animate_refusals(keys, tmp_path, capsys):
     argv = ["animate", *map(str, paths), "--times", "0,2,1", "--out", str(tmp_path / "o")]
     assert main(argv) == 1
     assert "strictly increasing" in capsys.readouterr().err
-    argv = ["animate", *map(str, paths), "--realize", "bff", "--out", str(tmp_path / "o")]
+    argv = ["animate", *map(str, paths), "--realize", "baxter", "--out", str(tmp_path / "o")]
     assert main(argv) == 1
     assert "--realize must be one of" in capsys.readouterr().err

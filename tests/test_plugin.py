@@ -67,7 +67,8 @@ def test_the_registry_knows_the_plugin_by_name(toy, pair):
         assert repr(builtin) in str(info.value)
     # a soup realization is a declared capability, which the toy does not declare
     V0, V1, F = pair
-    with pytest.raises(ValueError, match=r"soup realization \(one of \('aeap', 'arap', 'lscm'\)"):
+    match = r"soup or edge-length realization \(one of \('aeap', 'arap', 'bff', 'cetm', 'lscm'\)"
+    with pytest.raises(ValueError, match=match):
         ji.PoseBlend(np.stack([V0, V1]), F, realize=NAME)
 
 

@@ -127,6 +127,20 @@ def test_two_poses_equal_interpolator(pair):
     np.testing.assert_allclose(B, A, rtol=0, atol=1e-12 * meshes.bbox_diagonal(V1))
 
 
+@pytest.mark.parametrize("realize", ["bff", "cetm"])
+def test_edge_length_realizations_blend_poses(pair, realize):
+    """BFF and CETM realize the poses' blended edge lengths: with two poses they are
+    `Interpolator`'s frames, and at a pose's own weights (Lagrange) they give that pose."""
+    V0, V1, F = pair
+    t = np.array([0.0, 0.35, 1.0])
+    A = np.asarray(ji.Interpolator(V0, V1, F, realize=realize)(t))
+    pb = ji.PoseBlend([V0, V1, 1.5 * meshes.rotate(V1, 0.3)], F, realize=realize)
+    w = np.concatenate([np.stack([1 - t, t, 0 * t], axis=1), [[0.0, 0.0, 1.0]]])
+    B = np.asarray(pb(w))  # one batched call: one compilation
+    np.testing.assert_allclose(B[:3], A, rtol=0, atol=1e-10 * meshes.bbox_diagonal(V1))
+    np.testing.assert_allclose(B[3], pb.poses[2], rtol=0, atol=1e-9 * meshes.bbox_diagonal(V1))
+
+
 @pytest.fixture(scope="module")
 def three(mesh):
     V, F = mesh
@@ -171,8 +185,8 @@ def test_weight_errors(three):
         pb(np.array([np.nan, 0.5, 0.5]))
     with pytest.raises(ValueError, match="reference"):
         ji.PoseBlend(P, F, reference=3)
-    with pytest.raises(ValueError, match="soup realization"):
-        ji.PoseBlend(P, F, realize="bff")
+    with pytest.raises(ValueError, match="soup or edge-length realization"):
+        ji.PoseBlend(P, F, realize="baxter")
     flipped = P.copy()
     flipped[2, :, 0] *= -1
     with pytest.raises(ValueError, match=r"poses\[2\]"):

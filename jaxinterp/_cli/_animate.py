@@ -160,11 +160,12 @@ def _animate(args: argparse.Namespace) -> int:
     if args.spline == "bspline":
         from ..realize import registry
 
-        soups = tuple(name for name, cls in registry().items() if cls.realizes_soup)
-        if args.realize not in soups:
+        poses = registry().items()
+        names = tuple(n for n, cls in poses if cls.realizes_soup or cls.blends_edge_lengths)
+        if args.realize not in names:
             raise InputError(
-                f"--spline bspline blends per face: --realize must be one of {soups} (a soup"
-                f" realization), got {args.realize}"
+                "--spline bspline blends poses per face or per edge: --realize must be one of"
+                f" {names} (a soup or edge-length realization), got {args.realize}"
             )
     times = _times(args, len(paths))
     n_frames = int(math.floor((times[-1] - times[0]) * args.fps + 1e-9)) + 1
@@ -351,7 +352,7 @@ def add_parser(sub) -> None:
         "--realize",
         choices=realization_names() or None,
         default="arap",
-        help="the realization, by name (bspline: a soup realization); default arap",
+        help="the realization, by name (bspline: a soup or edge-length one); default arap",
     )
     a.add_argument("--fps", type=_positive_float, default=10.0, help="frames per second")
     a.add_argument("--force", "-f", action="store_true", help="write into a non-empty folder")

@@ -34,9 +34,14 @@ def blended_lengths(interp, t: Float[ArrayLike, ""], pairs: Int[Array, "P 2"] | 
     """The blended length (Alg. 3, Eq. 15-17) of every edge of `interp` at time `t`.
 
     `blend_edge_lengths(l0, l1, t, interp.blend)` of the source and target lengths. `pairs`
-    `(P, 2)` gives other vertex pairs instead of the edges (e.g. the boundary segments).
+    `(P, 2)` gives other vertex pairs instead of the edges (e.g. the boundary segments). An
+    `interp` with a `blended_lengths(t, pairs)` method blends its own lengths (the frames of
+    `jaxinterp.PoseBlend`, which blend several poses).
     """
     pairs = interp.conn.edges if pairs is None else pairs
+    own = getattr(interp, "blended_lengths", None)
+    if own is not None:
+        return own(t, pairs)
     l0 = edge_lengths(interp.V0, pairs)
     l1 = edge_lengths(interp.V1, pairs)
     return blend_edge_lengths(l0, l1, t, interp.blend)

@@ -119,7 +119,7 @@ class Keyframes(eqx.Module):
       (the paper's method key to key, through the keys).
     - `blend`: `"log"`, `"linear"` or `"sqrt"` (the blend of each segment, or of the poses).
     - `realize`: as for `jaxinterp.Interpolator` (`"piecewise"`) or `jaxinterp.PoseBlend`
-      (`"bspline"`: a soup realization).
+      (`"bspline"`: a soup or edge-length realization).
     - `knots`: `"times"`, `"uniform"` or `"chordal"` (`"bspline"` only).
     - `reference`: the reference pose of the B-spline's pose blend.
 

@@ -3,10 +3,11 @@ r"""`PoseBlend`: frames of several poses of one mesh blended by weights (beyond 
 The per-face blend and its bounds are those of `jaxinterp._pose_kernel` (see its docstring: the
 log-Euclidean metric blend, the angle rule, the linear and sqrt blends for comparison). A
 frame's blended Jacobians make a triangle soup that any soup realization (LSCM, ARAP, AEAP)
-turns into vertices, unchanged; then the global rigid motion, the `Centroid` rule of
-`jaxinterp._align` generalized: the realized shape is translated so that its area-weighted
-centroid is `sum_i w_i c(P_i)`, and turned so that its best-fit rotation relative to the
-reference is `sum_i w_i Theta_i` (`Theta_i` the rotation of pose `i`, `Theta_r = 0`).
+turns into vertices, unchanged (an edge-length realization, BFF or CETM, takes the poses'
+blended edge lengths instead: `_PoseFrame.blended_lengths`); then the global rigid motion, the
+`Centroid` rule of `jaxinterp._align` generalized: the realized shape is translated so that its
+area-weighted centroid is `sum_i w_i c(P_i)`, and turned so that its best-fit rotation relative
+to the reference is `sum_i w_i Theta_i` (`Theta_i` the rotation of pose `i`, `Theta_r = 0`).
 """
 
 import equinox as eqx
@@ -19,6 +20,7 @@ from ..blend._blend import Blend, check_blend, face_jacobians, singular_values
 from ..blend._pose_kernel import blend_margin, blend_pose_jacobians, pose_angles
 from ..geometry._connectivity import Connectivity, connectivity
 from ..geometry._face_errors import error_if_faces
+from ..geometry._intrinsic import edge_lengths
 from ..geometry._mesh import check_pair, validate_faces
 from ..geometry._scale import working_scale
 from ..geometry._soup import soup_triangles
@@ -31,14 +33,34 @@ WEIGHT_ATOL = 1e-9
 
 
 class _PoseFrame(eqx.Module):
-    """What a soup realization reads of an interpolator: `conn`, `V0`, `soup(t)`."""
+    """What a soup realization reads of an interpolator (`conn`, `V0`, `soup(t)`) and what an
+    edge-length one does (`conn`, `V0`, `blended_lengths(t, pairs)`), for one weight row `w`."""
 
     V0: Array
     conn: Connectivity
     Jw: Array
+    poses: Array
+    w: Array
+    blend: Blend = eqx.field(static=True)
 
     def soup(self, t) -> Array:
         return soup_triangles(self.V0, self.conn.F, self.Jw)
+
+    def blended_lengths(self, t, pairs: Array) -> Array:
+        """The pose blend of the lengths of the vertex `pairs` (Alg. 3 for several poses):
+        `exp(sum_i w_i log l_i)` (`"log"`), `(sum_i w_i l_i^2)^(1/2)` (`"linear"`),
+        `sum_i w_i l_i` (`"sqrt"`); with two poses and `w = (1 - t, t)`, Eq. (15)-(17)."""
+        L = jax.vmap(edge_lengths, in_axes=(0, None))(self.poses, pairs)  # (P, E)
+        if self.blend == "log":
+            return jnp.exp(jnp.tensordot(self.w, jnp.log(L), 1))
+        if self.blend == "linear":
+            return jnp.sqrt(jnp.tensordot(self.w, L**2, 1))
+        return jnp.tensordot(self.w, L, 1)
+
+
+def _blends_poses(cls: type[AbstractRealization]) -> bool:
+    """Whether the realization takes a pose blend: a soup (per-face Jacobians) or edge lengths."""
+    return cls.realizes_soup or cls.blends_edge_lengths
 
 
 def _as_poses(poses) -> np.ndarray | Array:
@@ -62,9 +84,12 @@ class PoseBlend(eqx.Module):
     - `reference`: the index of the reference pose (the domain of the metrics; results depend on
       it, as the two-pose method depends on which pose is the source).
     - `blend`: `"log"`, `"linear"` or `"sqrt"`.
-    - `realize`: a soup realization (`AbstractRealization.realizes_soup`): its name in
-      `jaxinterp.realize.registry()` (the built-in ones: `"lscm"`, `"arap"`, `"aeap"`), or the
-      realization object with its options (`jaxinterp.LSCM`, `jaxinterp.LocalGlobal`).
+    - `realize`: a soup realization (`AbstractRealization.realizes_soup`: `"lscm"`, `"arap"`,
+      `"aeap"`), which realizes the soup of the blended Jacobians, or an edge-length one
+      (`blends_edge_lengths`: `"bff"`, `"cetm"`), which realizes the pose blend of the edge
+      lengths (`exp(sum_i w_i log l_i)` for `"log"`, `(sum_i w_i l_i^2)^(1/2)` for `"linear"`,
+      `sum_i w_i l_i` for `"sqrt"`: Alg. 3 for several poses); by its name in
+      `jaxinterp.realize.registry()` or as the realization object with its options.
     - `check_memory`: as for `jaxinterp.Interpolator`.
 
     Calling `pb(w)` with weights `(P,)` gives the frame `(V, 2)`; with `(B, P)` the `B` frames
@@ -95,12 +120,13 @@ class PoseBlend(eqx.Module):
     ):
         self.blend = check_blend(blend)
         self.realization = realization(realize)
-        if not self.realization.realizes_soup:
-            soups = tuple(name for name, cls in registry().items() if cls.realizes_soup)
+        if not _blends_poses(type(self.realization)):
+            names = tuple(name for name, cls in registry().items() if _blends_poses(cls))
             raise ValueError(
-                f"realize must be a soup realization (one of {soups}, or a realization whose"
-                f" class has realizes_soup = True), got {type(self.realization).__name__}: pose"
-                " blending gives one Jacobian per face"
+                f"realize must be a soup or edge-length realization (one of {names}, or a"
+                " realization whose class has realizes_soup or blends_edge_lengths), got"
+                f" {type(self.realization).__name__}: pose blending gives one Jacobian per face"
+                " or one length per edge"
             )
         self.check_memory = bool(check_memory)
         P = _as_poses(poses)
@@ -125,6 +151,7 @@ class PoseBlend(eqx.Module):
         else:  # under a transformation: the connectivity is checked now (as for Interpolator)
             F = validate_faces(F, P.shape[1])
         self.conn = connectivity(np.asarray(F), P.shape[1])
+        self.realization.check(self.conn)
         self.poses = jnp.asarray(P)
 
     @property
@@ -246,7 +273,7 @@ def _frame(pb: PoseBlend, w: Array):
             " face {first}",
         )
     Jw = blend_pose_jacobians(J, w, pose_angles(J, Theta), pb.blend)
-    view = _PoseFrame(V0=ref, conn=pb.conn, Jw=Jw)
+    view = _PoseFrame(V0=ref, conn=pb.conn, Jw=Jw, poses=poses, w=w, blend=pb.blend)
     X, stats = pb.realization(view, jnp.zeros((), dtype=ref.dtype))
     centroids = jax.vmap(area_centroid, in_axes=(0, None))(poses, F)
     c = jnp.tensordot(w, centroids, 1)
