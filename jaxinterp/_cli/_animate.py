@@ -160,12 +160,12 @@ def _animate(args: argparse.Namespace) -> int:
     if args.spline == "bspline":
         from ..realize import registry
 
-        poses = registry().items()
-        names = tuple(n for n, cls in poses if cls.realizes_soup or cls.blends_edge_lengths)
-        if args.realize not in names:
+        blends = registry().items()
+        ok = tuple(n for n, cls in blends if cls.realizes_soup or cls.blends_edge_lengths)
+        if args.realize not in ok:
             raise InputError(
                 "--spline bspline blends poses per face or per edge: --realize must be one of"
-                f" {names} (a soup or edge-length realization), got {args.realize}"
+                f" {ok} (a soup or edge-length realization), got {args.realize}"
             )
     times = _times(args, len(paths))
     n_frames = int(math.floor((times[-1] - times[0]) * args.fps + 1e-9)) + 1
