@@ -38,7 +38,9 @@ class AbstractRealization(eqx.Module):
     - `blends_edge_lengths`: True for the realizations that take the edge-length blending of
       Alg. 3 (BFF, CETM), False for those that take the per-face blending of Alg. 1/2: it tells
       the interpolator which quantities must stay positive when linear or square-root blending
-      extrapolates.
+      extrapolates. Such a realization reads its lengths through
+      `jaxinterp.blend._lengths.blended_lengths(interp, t, pairs)`, which the frames of
+      `jaxinterp.PoseBlend` answer with the poses' blended lengths.
     - `realizes_soup`: True for a realization that reads of the interpolator only `conn`, `V0`
       and the blended soup `soup(t)` (LSCM, Local/Global): it realizes any triangle soup, such
       as the pose blend's (`jaxinterp.PoseBlend`, `Keyframes(spline="bspline")`).
