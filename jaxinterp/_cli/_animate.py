@@ -36,12 +36,11 @@ from ._inputs import (
     _one_line,
     _prepare_out_dir,
 )
+from ._realize_names import realization_names
 from ._report import _finish_run, _frame_summary, _g, _number, _run_summary
 from ._resume import _check_resumable, _start_run
 
 SPLINES = ("bspline", "piecewise")
-SOUP_REALIZATIONS = ("lscm", "arap", "aeap")
-REALIZATIONS = ("lscm", "arap", "aeap", "baxter", "bff", "cetm")
 
 
 class _Solver:
@@ -149,11 +148,16 @@ def animate(args: argparse.Namespace) -> int:
     paths = [pathlib.Path(p) for p in args.keys]
     if len(paths) < 2:
         raise InputError("animate needs at least 2 keyframes")
-    if args.spline == "bspline" and args.realize not in SOUP_REALIZATIONS:
-        raise InputError(
-            f"--spline bspline blends per face: --realize must be one of {SOUP_REALIZATIONS},"
-            f" got {args.realize}"
-        )
+    if args.spline == "bspline":
+        from ..realize import registry
+
+        blends = registry().items()
+        ok = tuple(n for n, cls in blends if cls.realizes_soup or cls.blends_edge_lengths)
+        if args.realize not in ok:
+            raise InputError(
+                "--spline bspline blends poses per face or per edge: --realize must be one of"
+                f" {ok} (a soup or edge-length realization), got {args.realize}"
+            )
     times = _times(args, len(paths))
     n_frames = int(math.floor((times[-1] - times[0]) * args.fps + 1e-9)) + 1
     ts = times[0] + np.arange(n_frames) / args.fps
@@ -312,9 +316,9 @@ def add_parser(sub) -> None:
     a.add_argument("--blend", choices=BLENDS, default="log", help="the blending (default log)")
     a.add_argument(
         "--realize",
-        choices=REALIZATIONS,
+        choices=realization_names() or None,
         default="arap",
-        help="the realization (bspline: lscm, arap or aeap); default arap",
+        help="the realization, by name (bspline: a soup or edge-length one); default arap",
     )
     a.add_argument("--fps", type=_positive_float, default=10.0, help="frames per second")
     a.add_argument("--force", "-f", action="store_true", help="write into a non-empty folder")

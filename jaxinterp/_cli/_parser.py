@@ -23,8 +23,7 @@ from ._args import (
     _positive_float,
     _positive_int,
 )
-
-REALIZATIONS = ("lscm", "arap", "aeap", "baxter", "bff", "cetm")
+from ._realize_names import realization_names
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -97,12 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--realize",
-        choices=REALIZATIONS,
+        choices=realization_names() or None,
         default="arap",
-        help=(
-            "the realization: lscm, Local/Global arap or aeap, baxter (Baxter et al. 2008), or the "
-            "edge-length realizations bff and cetm; default arap"
-        ),
+        help="the realization, by its name in jaxinterp.realize.registry(); default arap",
     )
     p.add_argument(
         "--force",
