@@ -8,7 +8,14 @@ import pathlib
 import shutil
 import tempfile
 
-import jax
+# The tests compile far more than they compute (small meshes): XLA's CPU backend at optimization
+# level 0 compiles the same programs into less optimized machine code about 1.5 times faster
+# (docs/performance.md). Set before JAX starts; the command-line subprocesses inherit it.
+os.environ["XLA_FLAGS"] = " ".join(
+    [os.environ.get("XLA_FLAGS", ""), "--xla_backend_optimization_level=0"]
+).strip()
+
+import jax  # noqa: E402
 import numpy as np
 import pytest
 
