@@ -15,8 +15,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
-from ..solve._host_solve import host_spd_solve
-from ..solve._linear_solve import LinearSolver, SolveStats, default_solver, spd_solve
+from ..solve._linear_solve import LinearSolver, PinnedMatrix, SolveStats, SPDSystem, default_solver
 from ._connectivity import Connectivity
 
 
@@ -131,10 +130,9 @@ def solve_pinned(
 
     diag = jnp.broadcast_to(free * L.diagonal()[:, None] + (1 - free), b.shape)
     start = None if x0 is None else free * (x0[:, None] if column else x0)
-    host = lambda r, chol: host_spd_solve(
-        L.edges, L.weights, pinned, r, n=L.n_vertices, options=chol
-    )
-    x, stats = spd_solve(matvec, free * b, diagonal=diag, x0=start, options=options, host=host)
+    matrix = PinnedMatrix(L.edges, L.weights, pinned, n=L.n_vertices)
+    system = SPDSystem(matvec, diagonal=diag, matrix=matrix)
+    x, stats = options.solve(system, free * b, start)
     x = free * x
     return (x[:, 0] if column else x), stats
 

@@ -22,7 +22,7 @@ from jaxtyping import Array, Float, Int
 
 from ..blend._blend import Blend, blend_jacobians
 from ..geometry._laplacian import cotangents, edge_laplacian, poisson_rhs, poisson_solve
-from ..solve._linear_solve import Cholesky, LinearSolver, default_solver
+from ..solve._linear_solve import LinearSolver, default_solver
 from ._base import AbstractRealization
 
 
@@ -72,7 +72,7 @@ class Baxter(AbstractRealization):
 
     def supports_float32(self) -> bool:
         # One direct solve, factored and solved in float64 on the host whatever the dtype.
-        return isinstance(self.solver, Cholesky)
+        return self.solver.on_host
 
     def __call__(self, interp, t):
         conn = interp.conn

@@ -62,14 +62,7 @@ ANGLE_ATOL = 1e-14
 
 def angle_options(options: LinearSolver) -> LinearSolver:
     """For right-hand sides made of angles: a `CG`'s `atol` raised to `ANGLE_ATOL`."""
-    if not isinstance(options, CG):
-        return options
-    return CG(
-        rtol=options.rtol,
-        atol=max(options.atol, ANGLE_ATOL),
-        max_steps=options.max_steps,
-        throw=options.throw,
-    )
+    return options.with_atol_floor(ANGLE_ATOL)
 
 
 def interior_mask(conn: Connectivity, dtype=float) -> Float[Array, " V"]:

@@ -294,12 +294,12 @@ class LocalGlobal(AbstractRealization):
         problem = StationaryProblem(
             # Not differentiated: the implicit rule of `stationary_point` replaces it.
             solve=lambda X0, args: self._iterate(X0, args, optx.ImplicitAdjoint()),
-            residual=self.residual,
+            residual=lambda X, args: self.residual(X, args),
             gauge=lambda X, args: _fix_gauge(X, args.ref, args.w),
-            precondition=self._precondition,
+            precondition=lambda r, args: self._precondition(r, args),
             free=lambda args: jnp.ones_like(args.ref).at[args.conn.pins[0]].set(0.0),
             null_space=lambda X, args: _rotation_about(X, args.conn.pins[0])[None],
-            tolerance=self.adjoint_tolerance,
+            tolerance=lambda X, args: self.adjoint_tolerance(X, args),
             rtol=self.adjoint_rtol,
             max_steps=self.adjoint_max_steps,
             throw=self.throw,

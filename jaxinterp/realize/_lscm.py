@@ -26,8 +26,14 @@ from jaxtyping import Array, Float, Int
 from ..geometry._connectivity import Connectivity
 from ..geometry._laplacian import EdgeLaplacian, corner_laplacian
 from ..geometry._soup import triangle_areas
-from ..solve._host_solve import host_spd_solve
-from ..solve._linear_solve import CG, Cholesky, LinearSolver, SolveStats, default_solver, spd_solve
+from ..solve._linear_solve import (
+    CG,
+    LinearSolver,
+    PinnedMatrix,
+    SolveStats,
+    SPDSystem,
+    default_solver,
+)
 from ._align import normalize_area
 from ._base import AbstractRealization
 
@@ -85,19 +91,17 @@ def lscm(
     rhs = -free * _hessian_mv(fixed, L, conn)
     diag = free * L.diagonal()[:, None] + (1 - free)
     start = None if x0 is None else free * x0
-    host = lambda r, chol: host_spd_solve(
+    matrix = PinnedMatrix(
         L.edges,
         L.weights,
         pins,
-        r,
         n=conn.n_vertices,
-        options=chol,
         lscm=True,
         boundary=conn.boundary,
         boundary_next=conn.boundary_next,
         boundary_prev=conn.boundary_prev,
     )
-    v, stats = spd_solve(matvec, rhs, diagonal=diag, x0=start, options=options, host=host)
+    v, stats = options.solve(SPDSystem(matvec, diagonal=diag, matrix=matrix), rhs, start)
     return free * v + fixed, stats
 
 
@@ -119,7 +123,7 @@ class LSCM(AbstractRealization):
 
     def supports_float32(self) -> bool:
         # One direct solve, factored and solved in float64 on the host whatever the dtype.
-        return isinstance(self.solver, Cholesky)
+        return self.solver.on_host
 
     def __call__(self, interp, t):
         P = interp.soup(t)
