@@ -12,9 +12,9 @@ bounding-box diagonal. The iterates move the target away from the pair it starte
 forward Local/Global iteration and the adjoint CG both have other work at every iterate.
 
 At every iterate `k` the jitted loss (forward: the frame and its statistics) and the jitted
-`jax.value_and_grad` of the loss (forward + adjoint) are timed once each, the host factor cache
-(`jaxinterp.solve._host_solve.CACHE`) cleared before each call so the gradient does not reuse the
-forward's factorization; the gradient's value drives Adam. Printed per iterate: the forward's
+`jax.value_and_grad` of the loss (forward + adjoint) are timed once each, the host factor caches
+(every live `jaxinterp.solve.HostSolver`) cleared before each call so the gradient does not reuse
+the forward's factorization; the gradient's value drives Adam. Printed per iterate: the forward's
 Local/Global iteration count, its time, the gradient's time and their ratio (gradient /
 forward, the goal being at most 2), the same ratio of process CPU time (less sensitive to other
 processes on a shared machine), and the frame's `adjoint_rtol` statistic where the library has
@@ -44,9 +44,8 @@ except ImportError:  # run from a checkout without installing
     import jaxinterp as ji
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from _host_solvers import CACHE  # noqa: E402
 from _timing import block, environment, print_table, write_json  # noqa: E402
-
-from jaxinterp.solve._host_solve import CACHE  # noqa: E402
 
 DATA = pathlib.Path(__file__).resolve().parents[2] / "shared" / "data" / "pairs" / "coarse"
 

@@ -67,9 +67,9 @@ mesh, and gives `ratio = ours / baseline` (below 1: ours is faster). The rows:
   one-device call in the same subprocess; the frames must be equal.
 
 Timing: ours are medians of `--repeats` steady-state calls (`--repeats-large` at >= 50k faces),
-blocked with `block_until_ready`, each at a different t in [0.4, 0.6] with the factor cache
-(`solve._host_solve.CACHE`) cleared first (numeric factorizations forgotten, symbolic analyses
-kept); the first call (t = 0.5: tracing, compilation and
+blocked with `block_until_ready`, each at a different t in [0.4, 0.6] with the factor caches
+(every live `jaxinterp.solve.HostSolver`) cleared first (numeric factorizations forgotten,
+symbolic analyses kept); the first call (t = 0.5: tracing, compilation and
 one run) is reported apart as `compile_s` = first call - steady median. Baselines are medians of
 the same number of calls after one warm-up.
 
@@ -94,6 +94,7 @@ shared).
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import gc
 import json
 import os
@@ -126,9 +127,8 @@ sys.path.insert(0, str(HERE))
 import bench_arap  # noqa: E402
 import bench_blend  # noqa: E402
 import bench_lscm  # noqa: E402
+from _host_solvers import CACHE  # noqa: E402
 from _timing import block, compile_jit, median_time, print_table, write_json  # noqa: E402
-
-from jaxinterp.solve._host_solve import CACHE  # noqa: E402
 
 GROUPS = ("lscm", "arap", "bff", "grad", "batch", "kernel", "profile")
 DATA = HERE.parents[1] / "shared" / "data" / "pairs"
@@ -884,7 +884,9 @@ def group_profile(mesh: Mesh, table: Table, repeats: int) -> None:
     import igl
 
     from jaxinterp.geometry._laplacian import corner_laplacian
-    from jaxinterp.solve import _host_solve as hs
+    from jaxinterp.solve._host_backends import BACKENDS as FACTORS, resolve_backend
+    from jaxinterp.solve._host_pattern import Pattern
+    from jaxinterp.solve._host_solver import host_threads
 
     M, lab, res = mesh, mesh.label, mesh.results
     interp = ji.Interpolator(M.V0, M.V1, M.F, "log", ji.LSCM())
@@ -893,7 +895,7 @@ def group_profile(mesh: Mesh, table: Table, repeats: int) -> None:
     edges = np.asarray(corner_laplacian(interp.soup(0.5), c).edges)
     pins = np.asarray(c.pins)
     reps = max(3, repeats)
-    default = hs._backend(ji.Cholesky().backend)
+    default = resolve_backend(ji.Cholesky().backend)
     try:
         import cvxopt  # noqa: F401 -- the optional CHOLMOD backend
 
@@ -923,31 +925,32 @@ def group_profile(mesh: Mesh, table: Table, repeats: int) -> None:
             if lscm
             else (empty, empty, empty)
         )
-        P = hs._Pattern(edges, *structure, c.n_vertices, lscm)
+        P = Pattern(edges, *structure, c.n_vertices, lscm)
         data = [P.values(w, pins) for w in weights]
         b = np.random.default_rng(0).standard_normal(P.size if lscm else (P.size, 2))
         scratch = {
-            name: med(lambda cls=hs._BACKENDS[name], P=P, d=data[1]: cls(P, d))
+            name: med(lambda cls=FACTORS[name], P=P, d=data[1]: cls(P, d))
             for name in ["qdldl", "cholespy", "scipy", *extra]
         }
         # a frame's refactorization into the pattern's kept analysis (the steady state)
         refactor = {}
-        for name in [n for n in ["qdldl", *extra] if hs._BACKENDS[n].recyclable]:
-            f = hs._BACKENDS[name](P, data[0])
+        for name in [n for n in ["qdldl", *extra] if FACTORS[n].recyclable]:
+            f = FACTORS[name](P, data[0])
             refactor[name] = med(lambda f=f, P=P, d=data[1]: f.refactor(P, d))
         assemble = med(lambda P=P: P.values(weights[1], pins))
         ours = refactor.get(default, scratch[default])
-        solves = {name: hs._BACKENDS[name](P, data[1]) for name in scratch}
+        solves = {name: FACTORS[name](P, data[1]) for name in scratch}
         solve = {name: med(lambda f=f, b=b: f.solve(b)) for name, f in solves.items()}
         # T = 8 refactorizations, in the thread pool against one after another
-        batch = [hs._BACKENDS[default](P, data[0]) for _ in range(8)]
+        batch = [FACTORS[default](P, data[0]) for _ in range(8)]
 
         def refactor_all(parallel: bool, P=P, d=data[1], batch=batch) -> None:
             one = lambda f: f.refactor(P, d)
-            list(hs._pool().map(one, batch)) if parallel else [one(f) for f in batch]
+            list(pool.map(one, batch)) if parallel else [one(f) for f in batch]
 
         serial = med(lambda: refactor_all(False))
-        pooled = med(lambda: refactor_all(True))
+        with concurrent.futures.ThreadPoolExecutor(host_threads()) as pool:
+            pooled = med(lambda: refactor_all(True))
         prof[kind] = {
             "scratch": scratch,
             "refactor": refactor,
@@ -982,7 +985,7 @@ def group_profile(mesh: Mesh, table: Table, repeats: int) -> None:
             ours_s=pooled,
             baseline="8 one after another",
             base_s=serial,
-            note=f"{default} refactors in {hs.host_threads()} threads (the GIL released)",
+            note=f"{default} refactors in {host_threads()} threads (the GIL released)",
         )
         for name in [n for n in solve if n != default]:
             table.add(
@@ -1005,7 +1008,7 @@ def group_profile(mesh: Mesh, table: Table, repeats: int) -> None:
 
 
 class HostProbe:
-    """The host side of the default solver (`jaxinterp.solve._host_solve.CACHE`'s statistics) while
+    """The host side of the default solver (the statistics of every live `HostSolver`) while
     active: calls of the callback, factorizations made from scratch and refactored into a kept
     symbolic analysis, their time (matrix assembly included; summed over the threads of a
     batch), and the rest (pattern and cache look-up, hashing, back-substitution, copies)."""

@@ -402,7 +402,7 @@ def test_close_shuts_the_pool_down_and_refuses(blob, rng):
 
 def test_a_program_that_outlives_its_solver_still_solves(blob, rng):
     # `Cholesky()` made inside the traced function: collected after tracing, while the compiled
-    # program lives on; its calls solve with a temporary solver.
+    # program lives on; its calls are solved by a solver adopted for its handle.
     interp, (L, _) = blob
     conn = interp.conn
     rhs = rng.standard_normal((conn.n_vertices, 2))

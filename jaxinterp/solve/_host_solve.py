@@ -5,10 +5,14 @@
 one call (factored and solved in the solver's threads). The callback is a module-level function
 of static sizes only; the solver is found from its handle, which travels in the integer array.
 A compiled program is therefore the same for every solver, and holds none of them.
+
+A program can outlive its solver (when the `Cholesky` was made inside the traced function): its
+handle then gets an adopted solver, one of at most `MAX_ADOPTED` kept for such programs.
 """
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures
 import functools
 import threading
@@ -42,15 +46,35 @@ def _unpack(ints, floats, *, sizes, rhs_shape):
     return handle, (edges, floats[..., :n_edges], pins, boundary, nxt, prv, b)
 
 
-def _callback(ints, floats, *, sizes, rhs_shape, n, lscm, backend, dtype):
-    handle, args = _unpack(ints, floats, sizes=sizes, rhs_shape=rhs_shape)
+#: Solvers adopted for the handles of collected solvers, most recent last (see `_solver`).
+_ADOPTED: collections.OrderedDict[int, HostSolver] = collections.OrderedDict()
+_ADOPTED_LOCK = threading.Lock()
+#: At most this many adopted solvers; the least recently used one is dropped for a new handle.
+MAX_ADOPTED = 2
+
+
+def _solver(handle: int) -> HostSolver:
+    """The solver with this `handle`; if it was collected while a compiled program that uses it
+    lives on (compiled from a function that makes its `Cholesky` inside, e.g. `jax.jit` of a
+    loss that builds its interpolator), a solver adopted for the handle, so that the program's
+    calls keep reusing factorizations. Pass a `Cholesky` made outside the traced function to
+    keep its own solver instead."""
     solver = lookup(handle)
     if solver is not None:
-        return solver.solve(*args, n=n, lscm=lscm, backend=backend).astype(dtype)
-    # The solver was collected while a compiled program that uses it lives on (one compiled
-    # from a function that made its `Cholesky` inside): solve with a temporary one.
-    with HostSolver() as temporary:
-        return temporary.solve(*args, n=n, lscm=lscm, backend=backend).astype(dtype)
+        return solver
+    with _ADOPTED_LOCK:
+        solver = _ADOPTED.get(handle)
+        if solver is None:
+            solver = _ADOPTED[handle] = HostSolver()
+            while len(_ADOPTED) > MAX_ADOPTED:
+                _ADOPTED.popitem(last=False)  # freed when its solves in progress end
+        _ADOPTED.move_to_end(handle)
+        return solver
+
+
+def _callback(ints, floats, *, sizes, rhs_shape, n, lscm, backend, dtype):
+    handle, args = _unpack(ints, floats, sizes=sizes, rhs_shape=rhs_shape)
+    return _solver(handle).solve(*args, n=n, lscm=lscm, backend=backend).astype(dtype)
 
 
 def host_spd_solve(

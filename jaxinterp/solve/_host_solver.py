@@ -10,7 +10,7 @@ solver's integer `handle` to the host callback as data, and the callback finds t
 table of weak references (`lookup`). So every interpolator of one mesh size and realization runs
 one compiled program, whichever solver it owns, and a solver is freed with the last object that
 holds it. A program that outlives its solver (compiled by `jax.jit` of a function that builds the
-`Cholesky` inside) solves each call with a temporary solver: correct, without the cache.
+`Cholesky` inside) is served by a solver adopted for its handle (`jaxinterp.solve._host_solve`).
 """
 
 from __future__ import annotations
