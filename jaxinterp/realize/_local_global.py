@@ -134,6 +134,13 @@ def _refuse_derivatives_jvp(primals, tangents, *, solve):
     raise ValueError(AEAP_NOT_DIFFERENTIABLE)
 
 
+def _iterate_implicit(realization: "LocalGlobal", X0: Array, args: "_Args"):
+    """`realization._iterate` with the implicit adjoint, as a pytree (`equinox.Partial`), so that
+    the realization's arrays (its solver's handle) are arguments, not constants, of the
+    derivative rules that call it."""
+    return realization._iterate(X0, args, optx.ImplicitAdjoint())
+
+
 class _Args(eqx.Module):
     P: Array
     cot: Array
@@ -287,19 +294,19 @@ class LocalGlobal(AbstractRealization):
     def _solve(self, X0: Array, args: _Args) -> tuple[Array, tuple[Array, Array]]:
         if self.mode == "aeap":
             # Not differentiated: any derivative is refused (see `_refuse_derivatives`).
-            solve = lambda X0, args: self._iterate(X0, args, optx.ImplicitAdjoint())
+            solve = eqx.Partial(_iterate_implicit, self)
             return _refuse_derivatives(X0, args, solve=solve)
         if self.adjoint is not None:
             return self._iterate(X0, args, self.adjoint)
         problem = StationaryProblem(
             # Not differentiated: the implicit rule of `stationary_point` replaces it.
-            solve=lambda X0, args: self._iterate(X0, args, optx.ImplicitAdjoint()),
-            residual=lambda X, args: self.residual(X, args),
+            solve=eqx.Partial(_iterate_implicit, self),
+            residual=self.residual,
             gauge=lambda X, args: _fix_gauge(X, args.ref, args.w),
-            precondition=lambda r, args: self._precondition(r, args),
+            precondition=self._precondition,
             free=lambda args: jnp.ones_like(args.ref).at[args.conn.pins[0]].set(0.0),
             null_space=lambda X, args: _rotation_about(X, args.conn.pins[0])[None],
-            tolerance=lambda X, args: self.adjoint_tolerance(X, args),
+            tolerance=self.adjoint_tolerance,
             rtol=self.adjoint_rtol,
             max_steps=self.adjoint_max_steps,
             throw=self.throw,

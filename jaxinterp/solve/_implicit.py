@@ -55,15 +55,19 @@ class StationaryProblem(eqx.Module):
     - `tolerance(x, args)`: optional, the relative residual CG stops at, given the forward's
       result (replacing `rtol`): a derivative cannot be more accurate than the stationary point
       it is taken at, and CG asked for more stagnates there until `max_steps`.
+
+    The callables are pytrees where they hold arrays (bound methods of an `equinox.Module`,
+    `equinox.Partial`): their arrays are then arguments of the derivative rule, not constants
+    closed over from another trace.
     """
 
-    solve: Callable[[Array, Any], tuple[Array, Any]] = eqx.field(static=True)
-    residual: Callable[[Array, Any], Array] = eqx.field(static=True)
-    gauge: Callable[[Array, Any], Array] = eqx.field(static=True)
-    precondition: Callable[[Array, Any], Array] = eqx.field(static=True)
-    free: Callable[[Any], Array] = eqx.field(static=True)
-    null_space: Callable[[Array, Any], Array] = eqx.field(static=True)
-    tolerance: Callable[[Array, Any], Array] | None = eqx.field(static=True, default=None)
+    solve: Callable[[Array, Any], tuple[Array, Any]]
+    residual: Callable[[Array, Any], Array]
+    gauge: Callable[[Array, Any], Array]
+    precondition: Callable[[Array, Any], Array]
+    free: Callable[[Any], Array]
+    null_space: Callable[[Array, Any], Array]
+    tolerance: Callable[[Array, Any], Array] | None = None
     rtol: float = eqx.field(static=True, default=1e-9)
     max_steps: int = eqx.field(static=True, default=5000)
     throw: bool = eqx.field(static=True, default=True)
