@@ -137,9 +137,9 @@ def write_json(path: str | pathlib.Path, payload: dict[str, Any]) -> pathlib.Pat
 
 
 def clear_factor_cache() -> None:
-    """Forget the host solver's numeric factorizations (its symbolic analyses are kept), so that
-    no timed call reuses another's factor."""
-    from jaxinterp.solve._host_solve import CACHE
+    """Forget the numeric factorizations of every live host solver (their symbolic analyses are
+    kept), so that no timed call reuses another's factor."""
+    from _host_solvers import CACHE
 
     CACHE.clear()
 

@@ -63,14 +63,7 @@ ANGLE_ATOL = 1e-14
 
 def angle_solver(solver: LinearSolver) -> LinearSolver:
     """For right-hand sides made of angles: a `CG`'s `atol` raised to `ANGLE_ATOL`."""
-    if not isinstance(solver, CG):
-        return solver
-    return CG(
-        rtol=solver.rtol,
-        atol=max(solver.atol, ANGLE_ATOL),
-        max_steps=solver.max_steps,
-        throw=solver.throw,
-    )
+    return solver.with_atol_floor(ANGLE_ATOL)
 
 
 def interior_mask(conn: Connectivity, dtype=float) -> Float[Array, " V"]:

@@ -133,6 +133,13 @@ def _refuse_derivatives_jvp(primals, tangents, *, solve):
     raise ValueError(AEAP_NOT_DIFFERENTIABLE)
 
 
+def _iterate_implicit(realization: "LocalGlobal", X0: Array, args: "_Args"):
+    """`realization._iterate` with the implicit adjoint, as a pytree (`equinox.Partial`), so that
+    the realization's arrays (its solver's handle) are arguments, not constants, of the
+    derivative rules that call it."""
+    return realization._iterate(X0, args, optx.ImplicitAdjoint())
+
+
 class _Args(eqx.Module):
     P: Array
     cot: Array
@@ -288,13 +295,13 @@ class LocalGlobal(AbstractRealization):
     def _solve(self, X0: Array, args: _Args) -> tuple[Array, tuple[Array, Array]]:
         if self.mode == "aeap":
             # Not differentiated: any derivative is refused (see `_refuse_derivatives`).
-            solve = lambda X0, args: self._iterate(X0, args, optx.ImplicitAdjoint())
+            solve = eqx.Partial(_iterate_implicit, self)
             return _refuse_derivatives(X0, args, solve=solve)
         if self.adjoint is not None:
             return self._iterate(X0, args, self.adjoint)
         problem = StationaryProblem(
             # Not differentiated: the implicit rule of `stationary_point` replaces it.
-            solve=lambda X0, args: self._iterate(X0, args, optx.ImplicitAdjoint()),
+            solve=eqx.Partial(_iterate_implicit, self),
             residual=self.residual,
             gauge=lambda X, args: _fix_gauge(X, args.ref, args.w),
             precondition=self._precondition,
