@@ -1,38 +1,25 @@
 r"""The interpolation of Alg. 4 and Alg. 5 as one differentiable JAX computation.
 
 `Interpolator(V0, V1, F, blend, realize)` validates the pair and precomputes everything that does
-not depend on `t` (connectivity, boundary, pins, the per-face Jacobians `J_f`). Calling it with a
-time `t` runs
+not depend on `t` (connectivity, boundary, pins, the per-face Jacobians `J_f`). A frame at a time
+`t` is (`_frame`, Alg. 4)
 
     J_f -> J_f(t) (Alg. 2) -> soup triangles -> Delta_cor(t) -> realization -> global similarity,
 
-or, for the edge-length realizations, the blended edge lengths of Alg. 3 -> realization. The call
-is `jit`-compiled; an array of times is one `vmap`-ed computation (which an eager call on the
-CPU runs on chunks of the frames in parallel threads: `_in_chunks`); everything is differentiable
-with respect to `t`, `V0` and `V1` (`jax.grad` of a function that builds the interpolator from
-them, or `equinox.filter_grad` with respect to the interpolator itself).
+or, for the edge-length realizations, the blended edge lengths of Alg. 3 -> realization. It is
+solved in working units (`jaxinterp._working`) so that no finite input overflows or loses its
+digits. Everything is differentiable with respect to `t`, `V0` and `V1` (`jax.grad` of a
+function that builds the interpolator from them, or `equinox.filter_grad` with respect to the
+interpolator itself).
 
-Two guards surround the computation:
-
-- *Scale.* Each frame is solved in working units, `V0 / s` and `V1 / s` with `s` a power of two
-  (`jaxinterp._scale.working_scale`: 1 for coordinates of magnitude `2^-64 .. 2^64`), and
-  multiplied back by `s`. The interpolation is scale-equivariant and the division exact, so the
-  frame is unchanged; but areas, energies and the alignment's sums (of degree up to 4 in the
-  coordinates) can no longer overflow or underflow, for any finite input.
-- *Extrapolation.* Linear and square-root blending are defined only while the blended quantity
-  `(1 - t) + t x` stays positive for every ratio `x` of the frame: `x = s^2` (linear) or `s`
-  (sqrt) for the singular values `s` of the Jacobians `J_f`, or `x = (l1/l0)^2` or `l1/l0` for
-  the edge-length realizations. That holds for `t` in [0, 1] and, beyond, in the open interval
-  `(t_min, t_max)` of `Interpolator.t_range()`, with `t_max = 1 / (1 - min x)` (when `min x < 1`)
-  and `t_min = 1 / (1 - max x)` (when `max x > 1`). A concrete `t` outside it raises `ValueError`
-  when called; a traced one raises at run time through `equinox.branched_error_if`, naming `t`,
-  the blend, the number of faces and the first face that fails.
+Around the frame, each in its own module: the checks of the inputs and of the range of `t`
+(`jaxinterp._validation`), the memory policy (`jaxinterp._memory_check`), the compiled programs
+and their dispatch (`jaxinterp._programs`), the chunks of an eager batch in threads
+(`jaxinterp._batching`), the sharding over devices (`jaxinterp._sharding`) and the readable
+run-time errors (`jaxinterp._runtime_errors`). An array of times is one `vmap`-ed computation.
 """
 
 import functools
-import logging
-import warnings
-from collections.abc import Callable
 
 import equinox as eqx
 import jax
@@ -40,19 +27,27 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
-from .blend._blend import Blend, blend_jacobians, check_blend, face_jacobians, singular_values
-from .blend._extrapolation import LOG_EDGE_QUANTITY, LOG_QUANTITY, log_face_bounds
+from ._memory_check import check_batch, check_build
+from ._programs import Programs
+from ._runtime_errors import raise_if_interrupted as raise_if_interrupted
+from ._sharding import solve_sharded
+from ._validation import (
+    check_align,
+    check_extrapolation as _check_extrapolation,
+    check_precision,
+    check_time,
+    check_time_traced,
+    check_traced_poses,
+    is_traced,
+    t_range,
+)
+from ._working import working
+from .blend._blend import Blend, blend_jacobians, check_blend, face_jacobians
 from .geometry._connectivity import Connectivity, connectivity
-from .geometry._face_errors import error_if_faces
-from .geometry._intrinsic import edge_lengths
 from .geometry._mesh import Mesh, check_pair, check_same_faces, validate_faces
-from .geometry._scale import working_scale
-from .geometry._soup import soup_triangles, triangle_areas
+from .geometry._soup import soup_triangles
 from .realize import AbstractRealization, realization
-from .realize._align import AbstractAlignment, Anchors, Centroid
-from .solve import _memory
-from .solve._host_solve import host_threads, thread_pool
-from .solve._linear_solve import Cholesky
+from .realize._align import AbstractAlignment, Centroid
 
 
 class Frame(eqx.Module):
@@ -64,62 +59,6 @@ class Frame(eqx.Module):
 
     vertices: Float[Array, "*T V 2"]
     stats: dict[str, Array]
-
-
-_X64_HINT = (
-    "enable float64 with jax.config.update('jax_enable_x64', True) at the start of the program,"
-    " before any array is created"
-)
-
-
-def _check_precision(realize: AbstractRealization) -> None:
-    """Refuses, or warns about, float32 (JAX without `jax_enable_x64`) for the realizations that
-    do not support it yet (`AbstractRealization.supports_float32`: LSCM and Baxter with the host
-    solver do): with the host solver their iterations cannot reach their float64 tolerances
-    (`ValueError` naming the realization), and other solves lose digits (`UserWarning`)."""
-    if jax.config.read("jax_enable_x64") or realize.supports_float32():
-        return
-    solvers = [getattr(realize, k, None) for k in ("solver", "newton_solver")]
-    name = type(realize).__name__
-    if any(isinstance(s, Cholesky) for s in solvers):
-        raise ValueError(
-            f"float32 is not supported by realize={name} with the host solver"
-            " (jaxinterp.Cholesky, the CPU default; its solves fail in float32): " + _X64_HINT
-        )
-    warnings.warn(
-        f"float32: realize={name} runs in float32, which jaxinterp does not support yet (frames"
-        " lose digits: BFF's frame at t = 0 is about 1e-3 off the source); " + _X64_HINT,
-        UserWarning,
-        stacklevel=3,
-    )
-
-
-def _is_traced(*xs) -> bool:
-    return any(isinstance(x, jax.core.Tracer) for x in xs)
-
-
-def _check_time(t: ArrayLike) -> Array | np.ndarray:
-    """A real scalar or 1-D array of times; NaN and other shapes raise `ValueError`."""
-    if _is_traced(t):
-        t = jnp.asarray(t)
-        if t.ndim > 1:
-            raise ValueError(f"t must be a scalar or a 1-D array of times, got shape {t.shape}")
-        if not jnp.issubdtype(t.dtype, jnp.floating):
-            t = t.astype(float)
-        return eqx.error_if(t, ~jnp.all(jnp.isfinite(t)), "t must be finite (got NaN or Inf)")
-    try:
-        raw = np.asarray(t)
-        if raw.dtype.kind not in "biuf":  # strings ("0.5"), objects, complex numbers, None
-            raise TypeError(f"t of dtype {raw.dtype}")
-        arr = raw.astype(float)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"t must be a real number or a 1-D array of them, got {t!r}") from err
-    if arr.ndim > 1:
-        raise ValueError(f"t must be a scalar or a 1-D array of times, got shape {arr.shape}")
-    bad = np.flatnonzero(~np.isfinite(arr.ravel()))
-    if bad.size:
-        raise ValueError(f"t must be finite; NaN or Inf at index {bad[:5].tolist()}")
-    return arr  # NumPy: `jax.jit` takes it as it is (`jnp.asarray` would cost a dispatch)
 
 
 class Interpolator(eqx.Module):
@@ -137,15 +76,17 @@ class Interpolator(eqx.Module):
     - `align`: the global rigid motion, `jaxinterp.Centroid()` (default: the area-weighted
       centroid moves linearly and the best-fit rotation turns by `t theta`) or
       `jaxinterp.Anchors(vertex, edge)`.
-    - `check_memory`: refuse, with `jaxinterp._memory.InsufficientMemoryError` (a `ValueError`
-      and a `MemoryError`) giving the estimate and the memory available, a mesh whose
-      interpolation would not fit in the available memory: checked when the interpolator is built
-      from concrete inputs (one frame) and when a batch of `T > 1` times is solved in one call
-      (`T` frames), before anything large is allocated (`jaxinterp._memory.estimate_memory`, a
-      rough model of the CPU process's peak memory). The environment variable
-      `JAXINTERP_MEMORY_LIMIT` sets the memory taken as available (`"2G"`, `"500M"`,
-      `"1.5e9"` bytes; default: `MemAvailable` in `/proc/meminfo`), or turns the check off
-      (`"off"`). `False` skips the check.
+    - `check_memory`: refuse, with `jaxinterp.solve._memory.InsufficientMemoryError` (a
+      `ValueError` and a `MemoryError`) giving the estimate and the memory available, a mesh
+      whose interpolation would not fit in the available memory: checked when the interpolator
+      is built from concrete inputs (one frame) and when a batch of `T > 1` times is solved in
+      one call (`T` frames), before anything large is allocated (`jaxinterp._memory_check`).
+      The environment variable `JAXINTERP_MEMORY_LIMIT` sets the memory taken as available
+      (`"2G"`, `"500M"`, `"1.5e9"` bytes; default: `MemAvailable` in `/proc/meminfo`), or turns
+      the check off (`"off"`). `False` skips the check.
+    - `programs`: the `jaxinterp.Programs` that compile and run this interpolator's frames;
+      default `Programs.shared()`, which interpolators of the same size and options share (one
+      compiled program per batch shape). `interp.programs.clear()` drops them.
 
     Calling `interp(t)` gives the frame `(V, 2)` for a scalar `t`, or `(T, V, 2)` for `T` times
     in one batched computation; `interp.solve(t)` also returns the solver statistics. `t`
@@ -155,8 +96,12 @@ class Interpolator(eqx.Module):
     error, both naming `t`, the blend and the first failing face.
 
     Any finite scale of the inputs works: the frame of `(s V0, s V1)` is `s` times that of
-    `(V0, V1)` (see the module docstring; the solver statistics, e.g. energies, are those of the
+    `(V0, V1)` (`jaxinterp._working`; the solver statistics, e.g. energies, are those of the
     working units `V / working_scale(V0, V1)`, the user's units for every ordinary mesh).
+
+    A run-time failure (a solver that does not converge with `throw=True`, a frame with NaN or
+    Inf vertices, a traced `t` outside the range) raises `equinox.EquinoxRuntimeError` with
+    one message naming the cause (and, for a non-finite frame of a batch, the frame).
 
     Use float64 (`jax.config.update("jax_enable_x64", True)`) for reference precision.
     """
@@ -169,6 +114,7 @@ class Interpolator(eqx.Module):
     realization: AbstractRealization
     align: AbstractAlignment
     check_memory: bool = eqx.field(static=True)
+    programs: Programs = eqx.field(static=True)
 
     def __init__(
         self,
@@ -180,40 +126,25 @@ class Interpolator(eqx.Module):
         align: AbstractAlignment | None = None,
         *,
         check_memory: bool = True,
+        programs: Programs | None = None,
     ):
         V0, V1, F = _unpack_meshes(V0, V1, F)
         self.blend = check_blend(blend)
         self.realization = realization(realize)
-        _check_precision(self.realization)
+        check_precision(self.realization)
         self.check_memory = bool(check_memory)
-        if self.check_memory and not _is_traced(V0, V1) and np.ndim(V0) == np.ndim(F) == 2:
-            # From the shapes alone, before the validation allocates anything of the mesh's size.
-            _memory.check_interpolation_memory(
-                np.shape(V0)[0], np.shape(F)[0], self.realization, n_frames=1
-            )
-        if _is_traced(V0, V1):
+        self.programs = Programs.shared() if programs is None else programs
+        if self.check_memory:
+            check_build(V0, F, self.realization, traced=is_traced(V0, V1))
+        if is_traced(V0, V1):
             # Under a transformation: the connectivity is checked now, the geometry at run time.
             F = validate_faces(np.asarray(F), np.shape(V0)[0])
-            V0, V1 = jnp.asarray(V0, dtype=float), jnp.asarray(V1, dtype=float)
-            if V0.shape != V1.shape or V0.shape[-1] != 2:
-                raise ValueError(f"V0 {V0.shape} and V1 {V1.shape} must both be (V, 2)")
-            s = working_scale(V0, V1)
-            a0 = triangle_areas(V0[F] / s)
-            a1 = triangle_areas(V1[F] / s)
-            V1 = eqx.error_if(
-                V1,
-                jnp.any(a0 <= 0) | jnp.any(a1 <= 0),
-                "a face is clockwise or degenerate in V0 or flipped or degenerate in V1",
-            )
+            V0, V1 = check_traced_poses(V0, V1, F)
         else:
             V0, V1, F = check_pair(np.asarray(V0), np.asarray(V1), np.asarray(F))
         self.conn = connectivity(np.asarray(F), np.shape(V0)[0])
         self.realization.check(self.conn)
-        if isinstance(align, Anchors):
-            n = self.conn.n_vertices
-            idx = [align.vertex, *align.edge]
-            if not all(0 <= i < n for i in idx) or align.edge[0] == align.edge[1]:
-                raise ValueError(f"Anchors indices {idx} must be distinct vertices in [0, {n})")
+        check_align(align, self.conn.n_vertices)
         self.align = Centroid() if align is None else align
         self.V0 = jnp.asarray(V0)
         self.V1 = jnp.asarray(V1)
@@ -254,13 +185,13 @@ class Interpolator(eqx.Module):
         triangle of anisotropy `K_f^|t|` stays non-degenerate, `q_f` the end's `|area| /
         longest edge^2`) and `64 ln 2 / |ln s|` (every blended singular value `s^t`, or
         edge-length ratio `(l1/l0)^t` for `bff` and `cetm`, within `2^+-64` of the end's); see
-        `jaxinterp._extrapolation`.
+        `jaxinterp.blend._extrapolation`.
 
         The interval contains [0, 1]. (For `bff` and `cetm` a frame inside it may still fail the
         triangle inequality.) Python floats for a concrete interpolator, arrays under a trace.
         """
-        lo, hi = _t_range(self)
-        if _is_traced(lo, hi):
+        lo, hi = t_range(self)
+        if is_traced(lo, hi):
             return lo, hi
         return float(lo), float(hi)
 
@@ -276,18 +207,22 @@ class Interpolator(eqx.Module):
         concrete) outside `t_range()`; `InsufficientMemoryError` (a `ValueError`) when the `T`
         frames of a 1-D `t` would not fit in memory (see `check_memory` in the class docstring).
         """
-        t = _check_time(t)
-        if not _is_traced(t):
+        t = check_time(t)
+        if not is_traced(t):
             _check_extrapolation(self, np.asarray(t))
-        if self.check_memory and t.ndim == 1 and t.shape[0] > 1:
-            _memory.check_interpolation_memory(
-                self.conn.n_vertices, self.conn.n_faces, self.realization, n_frames=t.shape[0]
-            )
-        if devices is None:
-            return _dispatch(self, t)
-        if t.ndim != 1:
-            raise ValueError("sharding over devices needs a 1-D array of times")
-        return _solve_sharded(self, t, tuple(jax.devices() if devices == "all" else devices))
+        if self.check_memory:
+            check_batch(self, t)
+        if devices is not None:
+            if t.ndim != 1:
+                raise ValueError("sharding over devices needs a 1-D array of times")
+            devices = tuple(jax.devices() if devices == "all" else devices)
+            return solve_sharded(_frame_or_raise, self, t, devices)
+        if is_traced(t):  # under a transformation: traced into the caller's program
+            return self.programs.filtered(_frames)(self, t)
+        ts = np.asarray(t)
+        frames = self.programs(_frames_eager, self, ts, traced=_frames)
+        _raise_if_not_finite(self.realization, ts, frames)
+        return frames
 
     def __call__(self, t: Float[ArrayLike, "*T"], *, devices=None) -> Float[Array, "*T V 2"]:
         # Through the class: Equinox wraps a method looked up on the instance (~30 us a call).
@@ -303,388 +238,12 @@ def _unpack_meshes(V0, V1, F) -> tuple[ArrayLike, ArrayLike, ArrayLike]:
     if not faces:
         raise ValueError("F is required unless V0 or V1 is a jaxinterp.Mesh (which has faces)")
     (first, F), *others = faces
-    if _is_traced(F):
+    if is_traced(F):
         raise ValueError("F must be a concrete integer array (connectivity is static)")
     for name, other in others:
         check_same_faces(np.asarray(F), other, names=(f"the faces of {first}", name))
     V0, V1 = (m.vertices if isinstance(m, Mesh) else m for m in (V0, V1))
     return V0, V1, F
-
-
-# ------------------------------------------------------------------------------------------------
-# Extrapolation of linear and square-root blending
-
-_QUANTITIES = {
-    ("linear", False): "the blended squared singular value (1 - t) + t s^2",
-    ("sqrt", False): "the blended singular value (1 - t) + t s",
-    ("linear", True): "the blended squared edge length (1 - t) l0^2 + t l1^2",
-    ("sqrt", True): "the blended edge length (1 - t) l0 + t l1",
-}
-
-
-_EXTRAPOLATION_HINT = (
-    " Linear and sqrt blending extrapolate only while it stays positive"
-    " (Interpolator.t_range() gives the range); blend='log' extrapolates further"
-)
-_LOG_HINT = " Interpolator.t_range() gives the range; t in [0, 1] is always inside it"
-
-
-def _quantity(interp: Interpolator) -> str:
-    if interp.blend == "log":
-        return LOG_EDGE_QUANTITY if interp.realization.blends_edge_lengths else LOG_QUANTITY
-    return _QUANTITIES[interp.blend, interp.realization.blends_edge_lengths]
-
-
-def _hint(interp: Interpolator) -> str:
-    return _LOG_HINT if interp.blend == "log" else _EXTRAPOLATION_HINT
-
-
-def _validity(interp: Interpolator) -> str:
-    return "representable" if interp.blend == "log" else "valid"
-
-
-def _bounds(interp: Interpolator) -> tuple[Float[Array, " F"], Float[Array, " F"]]:
-    """Per face `(lo, hi)`: the frame's blend is valid (log: representable) for `lo < t < hi`;
-    `interp` in working units."""
-    if interp.blend == "log":
-        return log_face_bounds(interp)
-    return _face_bounds(_ratios(interp))
-
-
-def _ratios(interp: Interpolator) -> Float[Array, "F k"]:
-    """Per face, the ratios `x` whose blend `(1 - t) + t x` must stay positive (linear and sqrt).
-
-    `s1^2, s2^2` (linear) or `s1, s2` (sqrt) of the face's Jacobian for the per-face blends;
-    `(l1/l0)^2` or `l1/l0` of the face's three edges for the edge-length realizations. Call it
-    with the interpolator in working units (the ratios are scale-free; the lengths are not).
-    """
-    if interp.realization.blends_edge_lengths:
-        conn = interp.conn
-        ratio = edge_lengths(interp.V1, conn.edges) / edge_lengths(interp.V0, conn.edges)
-        x = ratio[conn.face_edges]
-    else:
-        x = jnp.stack(singular_values(interp.J), axis=-1)
-    return x**2 if interp.blend == "linear" else x
-
-
-def _face_bounds(x: Float[Array, "F k"]) -> tuple[Float[Array, " F"], Float[Array, " F"]]:
-    """Per face, `(lo, hi)`: `(1 - t) + t x > 0` for all its ratios `x` exactly when `lo < t < hi`.
-
-    `1 + t (x - 1) > 0` means `t < 1 / (1 - x)` for `x < 1` and `t > 1 / (1 - x)` for `x > 1`.
-    """
-    r = 1 / jnp.where(x == 1, 0.5, 1 - x)
-    lo = jnp.max(jnp.where(x > 1, r, -jnp.inf), axis=-1)
-    hi = jnp.min(jnp.where(x < 1, r, jnp.inf), axis=-1)
-    return lo, hi
-
-
-@eqx.filter_jit
-def _t_range(interp: Interpolator) -> tuple[Array, Array]:
-    lo, hi = _bounds(_working(interp)[0])
-    return jnp.max(lo), jnp.min(hi)
-
-
-def _check_extrapolation(interp: Interpolator, t: np.ndarray) -> None:
-    """`ValueError` naming `t`, the blend and the first failing face, for a concrete `t` outside
-    `interp.t_range()` (the interpolator concrete too; else the run-time check does it)."""
-    if _is_traced(interp.J, interp.V0, interp.V1):
-        return
-    ts = t.reshape(-1)
-    if np.all((ts >= 0) & (ts <= 1)):
-        return  # every range contains [0, 1]: no need to compute it (a compiled program)
-    lo, hi = interp.t_range()
-    outside = np.flatnonzero((ts <= lo) | (ts >= hi))
-    if not outside.size:
-        return
-    work = _working(interp)[0]
-    if interp.blend == "log":
-        face_lo, face_hi = (np.asarray(b) for b in log_face_bounds(work))
-        failing = lambda tk: (tk <= face_lo) | (tk >= face_hi)
-    else:
-        x = np.asarray(_ratios(work))
-        failing = lambda tk: np.any((1 - tk) + tk * x <= 0, axis=-1)
-    for k in outside:
-        bad = np.flatnonzero(failing(ts[k]))
-        if not bad.size:  # at the end of the interval, positive after all (rounding)
-            continue
-        name = "t" if t.ndim == 0 else f"t[{k}]"
-        more = outside.size - 1
-        others = f" (and {more} more of the {ts.size} times)" if more > 0 else ""
-        n_faces = interp.conn.n_faces
-        raise ValueError(
-            f"{name} = {ts[k]:.6g}{others} is outside ({lo:.6g}, {hi:.6g}), the range of t where"
-            f" {interp.blend} blending is {_validity(interp)} for this mesh: at this t"
-            f" {_failure(interp)} on {bad.size} of its {n_faces} faces, the first being face"
-            f" {int(bad[0])}." + _hint(interp)
-        )
-
-
-def _check_time_traced(interp: Interpolator, t: Array) -> Array:
-    """`t` with a run-time error attached when the blend is invalid (linear, sqrt) or not
-    representable (log) at `t`."""
-    if interp.blend == "log":
-        lo, hi = log_face_bounds(interp)
-        bad = (t <= lo) | (t >= hi)
-    else:
-        bad = jnp.any((1 - t) + t * _ratios(interp) <= 0, axis=-1)
-    return error_if_faces(
-        t,
-        bad,
-        f"t is outside the range of t where {interp.blend} blending is {_validity(interp)} for"
-        f" this mesh: at this t {_failure(interp)} on {{many}} of its {{n_faces}} faces, the"
-        " first being face {first}." + _hint(interp),
-    )
-
-
-def _failure(interp: Interpolator) -> str:
-    return _quantity(interp) + ("" if interp.blend == "log" else " is <= 0")
-
-
-# ------------------------------------------------------------------------------------------------
-# Frames
-
-
-def _centre(V: Float[Array, "V 2"]) -> Float[Array, " 2"]:
-    """The midpoint of `V`'s bounding box (a constant for `jax.grad`, see `_working`)."""
-    V = jax.lax.stop_gradient(V)
-    return (jnp.min(V, axis=0) + jnp.max(V, axis=0)) / 2
-
-
-def _working(interp: Interpolator) -> tuple[Interpolator, Array, Array, Array]:
-    """`interp` in working units, `(V0 - c0) / s` and `(V1 - c1) / s`, and `(s, c0, c1)`.
-
-    `c0`, `c1` are the centres of the two poses' bounding boxes and `s` the power of two
-    `working_scale` of the centred poses. Every realization and alignment rule is equivariant
-    under translations of the two poses (the frame of `(V0 + a, V1 + b)` is that of `(V0, V1)`
-    moved by `(1 - t) a + t b`) and under a common scale, so the frame is `s X + (1 - t) c0 +
-    t c1`, `X` the working frame; but solved far from the origin (a mesh of size 20 at 1e10)
-    the solves and sums would cancel away most digits of the shape. The subtraction is exact
-    for poses far from the origin (Sterbenz), and the constants have zero derivative by the
-    equivariance (as in `jaxinterp._scale`).
-    """
-    c0, c1 = _centre(interp.V0), _centre(interp.V1)
-    U0, U1 = interp.V0 - c0, interp.V1 - c1
-    s = working_scale(U0, U1)
-    work = eqx.tree_at(lambda i: (i.V0, i.V1), interp, (U0 / s, U1 / s))
-    return work, s, c0, c1
-
-
-def _frame(interp: Interpolator, t: Array) -> Frame:
-    """One frame: solved centred and in working units (`_working`), moved and scaled back."""
-    work, s, c0, c1 = _working(interp)
-    t = _check_time_traced(work, t)
-    X, stats = work.realization(work, t)
-    X = work.align(X, work.V0, work.V1, work.conn.F, t)
-    X, stats = _check_finite(work.realization, X, stats)
-    return Frame(vertices=X * s + ((1 - t) * c0 + t * c1), stats=stats)
-
-
-def _throws(realization: AbstractRealization) -> bool:
-    """Whether the realization raises on failure: its own `throw`, else its solver's."""
-    for owner in (realization, getattr(realization, "solver", None)):
-        throw = getattr(owner, "throw", None)
-        if isinstance(throw, bool):
-            return throw
-    return True
-
-
-def _check_finite(realization: AbstractRealization, X: Array, stats: dict) -> tuple[Array, dict]:
-    """A frame with NaN or Inf vertices never counts as converged: `stats["converged"]` is
-    and-ed with its finiteness, and a realization that throws raises at run time."""
-    finite = jnp.all(jnp.isfinite(X))
-    converged = stats.get("converged", jnp.asarray(True))
-    stats = dict(stats, converged=converged & finite)
-    if _throws(realization):
-        X = eqx.error_if(
-            X,
-            ~finite,
-            "the frame has NaN or Inf vertices although its solver finished: the problem at this"
-            " t is beyond what float64 resolves (check t against Interpolator.t_range(), or"
-            " use a smaller |t|); pass throw=False to the realization to read"
-            " stats['converged'] instead",
-        )
-    return X, stats
-
-
-def _frames(interp: Interpolator, t: Array | np.ndarray) -> Frame:
-    t = jnp.asarray(t)  # traced: free
-    if t.ndim == 0:
-        return _frame(interp, t)
-    return jax.vmap(_frame, in_axes=(None, 0))(interp, t)
-
-
-_solve = eqx.filter_jit(_frames)
-
-#: `jax.jit`-compiled `_frames`, one per interpolator structure (see `_dispatch`).
-_COMPILED: dict[tuple, Callable] = {}
-_COMPILED_MAX = 64
-_CALLBACK_LOG = logging.getLogger("jax._src.callback")
-
-
-class _QuietCallbackFailure(logging.Filter):
-    """Drops JAX's log record of a failed callback (the error is raised anyway)."""
-
-    def filter(self, record: logging.LogRecord) -> bool:
-        return record.getMessage() != "jax.pure_callback failed"
-
-
-def _dispatch(interp: Interpolator, t: Array | np.ndarray) -> Frame:
-    """`_solve(interp, t)`, with less overhead per call for a concrete interpolator and `t`.
-
-    `equinox.filter_jit` partitions the interpolator and hashes its static part on every call
-    (about 0.15 ms: as much as the whole frame's JAX work on a 1k-face mesh). Here the
-    interpolator's leaves are split once per call by a flatten, and the frames go through a
-    `jax.jit` over its array leaves, kept per structure (tree definition and non-array leaves,
-    which stay static as under `filter_jit`). A run-time error (`equinox.error_if`) is raised
-    by running the call again through `_solve`, whose `filter_jit` gives Equinox's readable
-    `EquinoxRuntimeError`.
-    """
-    leaves, treedef = jax.tree.flatten(interp)
-    if _is_traced(t, *leaves):  # under a transformation: `filter_jit` inlines
-        return _solve(interp, t)
-    dynamic = tuple(eqx.is_array(x) for x in leaves)
-    arrays = [x for x, d in zip(leaves, dynamic, strict=True) if d]
-    static = tuple(x for x, d in zip(leaves, dynamic, strict=True) if not d)
-    key = (treedef, dynamic, static)
-    try:
-        run = _COMPILED.get(key)
-    except TypeError:  # an unhashable static leaf
-        return _solve(interp, t)
-    if run is None:
-        if len(_COMPILED) >= _COMPILED_MAX:
-            del _COMPILED[next(iter(_COMPILED))]
-        run = _COMPILED[key] = _compiled_frames(treedef, dynamic, static)
-    quiet = _QuietCallbackFailure()
-    _CALLBACK_LOG.addFilter(quiet)
-    try:
-        if np.ndim(t) == 1 and len(t) > 1 and jax.default_backend() == "cpu":
-            return _in_chunks(run, arrays, np.asarray(t), interp.conn.n_faces)
-        return jax.block_until_ready(run(arrays, t))
-    except RUNTIME_ERRORS as err:  # re-raised, readably, by the same call under filter_jit
-        raise_if_interrupted(err)
-    finally:
-        _CALLBACK_LOG.removeFilter(quiet)
-    try:
-        return _solve(interp, t)
-    except RUNTIME_ERRORS as err:
-        raise_if_interrupted(err)
-        raise
-
-
-#: What a failed run-time check (`equinox.error_if`, a host callback) raises out of a compiled
-#: call: `jax.errors.JaxRuntimeError` and `equinox.EquinoxRuntimeError` are `RuntimeError`s; a
-#: host solver's own `ValueError` may come through as it is. Nothing else is caught (never
-#: `KeyboardInterrupt`, a `BaseException`).
-RUNTIME_ERRORS = (RuntimeError, ValueError)
-
-
-def raise_if_interrupted(err: BaseException) -> None:
-    """Raises `KeyboardInterrupt` when `err` wraps one (a Ctrl-C that landed in a host callback
-    arrives as a `JaxRuntimeError` whose message names it)."""
-    if "KeyboardInterrupt" in str(err):
-        raise KeyboardInterrupt from err
-
-
-#: Faces in the frames of one chunk of an eager batch on the CPU (see `_in_chunks`).
-CHUNK_FACES = 32_768
-
-
-def _chunks(n_frames: int, n_faces: int, threads: int) -> tuple[int, int]:
-    """`(k, c)`: an eager batch of `n_frames` runs as `k` chunks of `c` frames (the last one
-    padded), `c <= max(1, CHUNK_FACES // n_faces)` and `k >= min(n_frames, threads)`; `k` is
-    the multiple of `threads` that this size needs, less any chunks that would be all padding."""
-    most = max(1, CHUNK_FACES // n_faces)
-    c = -(-n_frames // (threads * -(-n_frames // (threads * most))))
-    return -(-n_frames // c), c
-
-
-def _in_chunks(run: Callable, arrays: list, t: np.ndarray, n_faces: int) -> Frame:
-    """The frames of the times `t`, the compiled (`vmap`-ed) computation run on chunks of them
-    in parallel threads, concatenated.
-
-    XLA's CPU runtime runs concurrent executions in parallel, and a single frame keeps about one
-    core busy (its sparse factorization, or the iterations of Local/Global), which a `vmap`-ed
-    batch of large frames does not improve on: its scatters cost as much per frame, and an
-    iterative realization runs every frame of the batch to the slowest one's iteration count.
-    So the frames are cut into chunks of at most about `CHUNK_FACES` faces in all (large meshes:
-    a few frames a chunk; small ones: a chunk per thread, where `vmap` saves dispatch), run by
-    `host_threads()` threads (`JAXINTERP_HOST_THREADS`). Each chunk is the same computation as
-    the whole batch, so the frames are those of one `vmap`-ed call.
-    """
-    threads = host_threads()
-    T = t.shape[0]
-    k, c = _chunks(T, n_faces, threads)
-    if k == 1:
-        return jax.block_until_ready(run(arrays, t))
-    padded = np.concatenate([t, np.repeat(t[-1:], k * c - T)]).reshape(k, c)
-    pool = thread_pool("frames", threads)  # not the host solver's pool, which they use
-    outs = list(pool.map(lambda ts: jax.block_until_ready(run(arrays, ts)), padded))
-    return _concatenate(outs, T)
-
-
-@functools.partial(jax.jit, static_argnums=1)
-def _concatenate(frames: list[Frame], T: int) -> Frame:
-    """The first `T` frames of the chunks `frames`, in one dispatch."""
-    return jax.tree.map(lambda *xs: jnp.concatenate(xs)[:T], *frames)
-
-
-def _compiled_frames(treedef, dynamic: tuple[bool, ...], static: tuple) -> Callable:
-    def run(arrays, t):
-        a, s = iter(arrays), iter(static)
-        leaves = [next(a) if d else next(s) for d in dynamic]
-        return _frames(jax.tree.unflatten(treedef, leaves), t)
-
-    return jax.jit(run)
-
-
-def _check_host_callbacks(interp: Interpolator, devices: tuple) -> None:
-    """Refuses a sharding that deadlocks: the host solver's callbacks on several CPU devices
-    (each device's callback waits for a transfer to the first CPU device, which is blocked in its
-    own callback: seen for LSCM from ~10k faces, and for Local/Global at 2k faces even with
-    `jax_cpu_enable_async_dispatch` off)."""
-    solvers = [getattr(interp.realization, k, None) for k in ("solver", "newton_solver")]
-    if (
-        len(devices) > 1
-        and all(d.platform == "cpu" for d in devices)
-        and any(isinstance(s, Cholesky) for s in solvers)
-    ):
-        raise ValueError(
-            "devices: sharding frames over several CPU devices with the host solver "
-            "(jaxinterp.Cholesky) deadlocks XLA's CPU runtime (the devices' host callbacks wait "
-            "for each other); use solver=jaxinterp.CG() for it, or one CPU device (a batched "
-            "call already factors its frames in parallel threads)"
-        )
-
-
-def _solve_sharded(interp: Interpolator, t: Array | np.ndarray, devices: tuple) -> Frame:
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
-    _check_host_callbacks(interp, devices)
-    n = len(devices)
-    T = t.shape[0]
-    padded = jnp.concatenate([t, jnp.broadcast_to(t[-1:], (-T % n,))])
-    mesh = Mesh(np.asarray(devices), ("frames",))
-    padded = jax.device_put(padded, NamedSharding(mesh, PartitionSpec("frames")))
-    frame = _sharded_solver(mesh)(interp, padded)
-    return jax.tree.map(lambda x: x[:T], frame)
-
-
-def _sharded_solver(mesh):
-    from jax.sharding import PartitionSpec
-
-    @eqx.filter_jit
-    def solve(interp, t):
-        params, static = eqx.partition(interp, eqx.is_array)
-        local = lambda p, ts: jax.vmap(_frame, in_axes=(None, 0))(eqx.combine(p, static), ts)
-        return jax.shard_map(
-            local,
-            mesh=mesh,
-            in_specs=(PartitionSpec(), PartitionSpec("frames")),
-            out_specs=PartitionSpec("frames"),
-            check_vma=False,
-        )(params, t)
-
-    return solve
 
 
 def interpolate(
@@ -710,3 +269,91 @@ def interpolate(
         V0, V1, F, blend=blend, realize=realize, align=align, check_memory=check_memory
     )
     return interp(t)
+
+
+# ------------------------------------------------------------------------------------------------
+# The frame (Alg. 4)
+
+
+def _frame(interp: Interpolator, t: Float[Array, ""]) -> Frame:
+    """One frame of Alg. 4: the realization of the blended soup (or edge lengths) at `t`, placed
+    by the global similarity (`align`); solved centred and in working units, moved and scaled
+    back (`jaxinterp._working`)."""
+    work, s, c0, c1 = working(interp)
+    X, stats = work.realization(work, t)
+    X = work.align(X, work.V0, work.V1, work.conn.F, t)
+    return Frame(vertices=X * s + ((1 - t) * c0 + t * c1), stats=stats)
+
+
+def _checked_frame(interp: Interpolator, t: Float[Array, ""], raise_non_finite: bool) -> Frame:
+    """`_frame` with its run-time checks: `t` inside the blend's range (before the solve, so
+    that its message comes first), and the frame's finiteness (`_check_finite`)."""
+    t = check_time_traced(working(interp)[0], t)
+    frame = _frame(interp, t)
+    X, stats = _check_finite(interp.realization, frame.vertices, frame.stats, raise_non_finite)
+    return Frame(vertices=X, stats=stats)
+
+
+def _frames(interp: Interpolator, t, raise_non_finite: bool = True) -> Frame:
+    """The frame at a scalar `t`, or the `vmap`-ed frames of a 1-D `t`."""
+    t = jnp.asarray(t)  # traced: free
+    if t.ndim == 0:
+        return _checked_frame(interp, t, raise_non_finite)
+    frame = functools.partial(_checked_frame, raise_non_finite=raise_non_finite)
+    return jax.vmap(frame, in_axes=(None, 0))(interp, t)
+
+
+#: The frames of a concrete call: a non-finite frame is reported after the call, by frame
+#: (`_raise_if_not_finite`), not by a check inside the compiled program.
+_frames_eager = functools.partial(_frames, raise_non_finite=False)
+_frame_or_raise = functools.partial(_checked_frame, raise_non_finite=True)
+
+
+def _throws(realization: AbstractRealization) -> bool:
+    """Whether the realization raises on failure: its own `throw`, else its solver's."""
+    for owner in (realization, getattr(realization, "solver", None)):
+        throw = getattr(owner, "throw", None)
+        if isinstance(throw, bool):
+            return throw
+    return True
+
+
+_NON_FINITE = (
+    "the frame has NaN or Inf vertices although its solver finished: the problem at this"
+    " t is beyond what float64 resolves (check t against Interpolator.t_range(), or"
+    " use a smaller |t|); pass throw=False to the realization to read"
+    " stats['converged'] instead"
+)
+
+
+def _check_finite(
+    realization: AbstractRealization, X: Array, stats: dict, raise_non_finite: bool = True
+) -> tuple[Array, dict]:
+    """A frame with NaN or Inf vertices never counts as converged: `stats["converged"]` is
+    and-ed with its finiteness, and a realization that throws raises at run time (with
+    `raise_non_finite`; else the caller reports it)."""
+    finite = jnp.all(jnp.isfinite(X))
+    converged = stats.get("converged", jnp.asarray(True))
+    stats = dict(stats, converged=converged & finite)
+    if raise_non_finite and _throws(realization):
+        X = eqx.error_if(X, ~finite, _NON_FINITE)
+    return X, stats
+
+
+def _raise_if_not_finite(realization: AbstractRealization, t: np.ndarray, frames: Frame) -> None:
+    """`equinox.EquinoxRuntimeError` naming the frames with NaN or Inf vertices of a concrete
+    call, when the realization throws (`_check_finite`'s check, made after the call)."""
+    converged = frames.stats["converged"]
+    if is_traced(converged) or not _throws(realization) or np.all(np.asarray(converged)):
+        return  # converged frames are finite
+    finite = np.all(np.isfinite(np.asarray(frames.vertices)), axis=(-2, -1))
+    if np.all(finite):
+        return
+    if np.ndim(t) == 0:
+        raise eqx.EquinoxRuntimeError(_NON_FINITE)
+    bad = np.flatnonzero(~finite)
+    ts = ", ".join(f"{float(t[k]):.6g}" for k in bad[:5]) + (", ..." if bad.size > 5 else "")
+    raise eqx.EquinoxRuntimeError(
+        f"{_NON_FINITE} (frame{'s' if bad.size > 1 else ''} {bad[:5].tolist()}"
+        f"{' ...' if bad.size > 5 else ''} of the {len(t)} of this batch, t = {ts})"
+    )

@@ -1,0 +1,181 @@
+"""The compiled programs of interpolators: one per structure, shared, visible and clearable.
+
+A frame program depends on an interpolator's structure (its pytree definition and non-array
+leaves: mesh size, blend, realization options), never on its vertex values, which are arguments.
+So interpolators of the same size and options share one program per batch shape: `Programs`
+keeps a `jax.jit` per structure, and dispatches a concrete call through it with the
+interpolator's array leaves, split by one flatten (less work per call than `equinox.filter_jit`,
+which partitions the interpolator and hashes its static part on every call).
+
+It also owns the threads that run the chunks of an eager batch on the CPU
+(`jaxinterp._batching`), and turns a run-time failure into one readable
+`equinox.EquinoxRuntimeError` from the error itself, without running the call again
+(`jaxinterp._runtime_errors`).
+
+Every `Interpolator` uses `Programs.shared()` unless given its own (`programs=`); `clear()`
+drops the compiled programs and stops the threads (they are made again on the next call).
+"""
+
+import concurrent.futures
+import threading
+from collections.abc import Callable, Hashable
+from typing import Any, ClassVar
+
+import equinox as eqx
+import jax
+import numpy as np
+
+from ._batching import CHUNK_FACES, concatenate, in_chunks
+from ._runtime_errors import (
+    CALLBACK_LOG,
+    RUNTIME_ERRORS,
+    QuietCallbackFailure,
+    readable,
+)
+from .solve._host_solve import host_threads
+
+
+class Programs:
+    """Compiled frame programs, one per `(frame function, interpolator structure)`, kept in
+    order of first use up to `max_size` (the oldest dropped first), and the threads that solve
+    an eager batch's chunks.
+
+    **Arguments:**
+
+    - `max_size`: how many programs to keep (each holds an XLA executable per batch shape).
+    - `threads`: threads for the chunks of an eager batch on the CPU; default the host solver's
+      thread count (`JAXINTERP_HOST_THREADS`, else the cores), read on first use.
+    - `chunk_faces`: faces in the frames of one chunk (`jaxinterp._batching.CHUNK_FACES`).
+
+    Pass one to `Interpolator(..., programs=...)` to keep an interpolator's programs apart from
+    the others'; `Programs.shared()` is the one every other interpolator uses.
+    """
+
+    _shared: ClassVar["Programs | None"] = None
+
+    def __init__(
+        self, max_size: int = 64, threads: int | None = None, chunk_faces: int = CHUNK_FACES
+    ):
+        if int(max_size) < 1:
+            raise ValueError(f"max_size must be at least 1, got {max_size}")
+        if threads is not None and int(threads) < 1:
+            raise ValueError(f"threads must be at least 1, got {threads}")
+        self.max_size = int(max_size)
+        self.chunk_faces = int(chunk_faces)
+        self._threads = None if threads is None else int(threads)
+        self._compiled: dict[Hashable, Callable] = {}
+        self._filtered: dict[Callable, Callable] = {}
+        self._pool: concurrent.futures.ThreadPoolExecutor | None = None
+        self._lock = threading.Lock()
+        self._join = jax.jit(concatenate, static_argnums=1)
+
+    @classmethod
+    def shared(cls) -> "Programs":
+        """The programs every interpolator built without `programs=` uses."""
+        if cls._shared is None:
+            cls._shared = cls()
+        return cls._shared
+
+    def __len__(self) -> int:
+        """The number of programs kept."""
+        return len(self._compiled)
+
+    def __repr__(self) -> str:
+        return f"Programs({len(self)} of max_size={self.max_size}, threads={self.threads})"
+
+    @property
+    def threads(self) -> int:
+        if self._threads is None:
+            self._threads = host_threads()
+        return self._threads
+
+    def clear(self) -> None:
+        """Drops every compiled program and stops the threads."""
+        with self._lock:
+            self._compiled.clear()
+            self._filtered.clear()
+            pool, self._pool = self._pool, None
+        self._join = jax.jit(concatenate, static_argnums=1)
+        if pool is not None:
+            pool.shutdown(wait=False)
+
+    def _thread_pool(self) -> concurrent.futures.ThreadPoolExecutor:
+        with self._lock:
+            if self._pool is None:
+                self._pool = concurrent.futures.ThreadPoolExecutor(
+                    max_workers=self.threads, thread_name_prefix="jaxinterp-frames"
+                )
+            return self._pool
+
+    def filtered(self, fn: Callable) -> Callable:
+        """`equinox.filter_jit(fn)`, kept: the path of calls under a transformation (where it
+        is traced into the caller's program) and of structures that cannot be hashed."""
+        with self._lock:
+            if fn not in self._filtered:
+                self._filtered[fn] = eqx.filter_jit(fn)
+            return self._filtered[fn]
+
+    def __call__(
+        self, fn: Callable, interp: Any, t: np.ndarray, traced: Callable | None = None
+    ) -> Any:
+        """`fn(interp, t)` compiled, for a concrete `t` (a scalar or 1-D NumPy array); an eager
+        batch on the CPU runs in chunks. A run-time check that fails raises
+        `equinox.EquinoxRuntimeError` with its message (and, for a batch, the frames solved).
+        An interpolator with traced leaves (under a transformation) goes through
+        `filtered(traced or fn)`, traced into the caller's program."""
+        leaves, treedef = jax.tree.flatten(interp)
+        if any(isinstance(x, jax.core.Tracer) for x in leaves):
+            return self.filtered(traced or fn)(interp, t)
+        dynamic = tuple(eqx.is_array(x) for x in leaves)
+        arrays = [x for x, d in zip(leaves, dynamic, strict=True) if d]
+        static = tuple(x for x, d in zip(leaves, dynamic, strict=True) if not d)
+        try:
+            run = self._program(fn, treedef, dynamic, static)
+        except TypeError:  # an unhashable static leaf
+            run = None
+        quiet = QuietCallbackFailure()
+        CALLBACK_LOG.addFilter(quiet)
+        try:
+            if run is None:
+                return jax.block_until_ready(self.filtered(fn)(interp, t))
+            if np.ndim(t) == 1 and len(t) > 1 and jax.default_backend() == "cpu":
+                return in_chunks(
+                    run,
+                    arrays,
+                    t,
+                    interp.conn.n_faces,
+                    self._thread_pool,
+                    self.threads,
+                    self._join,
+                    self.chunk_faces,
+                )
+            return jax.block_until_ready(run(arrays, t))
+        except eqx.EquinoxRuntimeError:
+            raise  # already readable (a chunk's, or `filter_jit`'s)
+        except RUNTIME_ERRORS as err:
+            raise readable(err, t) from None
+        finally:
+            CALLBACK_LOG.removeFilter(quiet)
+
+    def _program(self, fn: Callable, treedef, dynamic: tuple, static: tuple) -> Callable:
+        key = (fn, treedef, dynamic, static)
+        run = self._compiled.get(key)  # TypeError for an unhashable static leaf
+        if run is None:
+            with self._lock:
+                run = self._compiled.get(key)
+                if run is None:
+                    if len(self._compiled) >= self.max_size:
+                        del self._compiled[next(iter(self._compiled))]
+                    run = self._compiled[key] = _compile(fn, treedef, dynamic, static)
+        return run
+
+
+def _compile(fn: Callable, treedef, dynamic: tuple[bool, ...], static: tuple) -> Callable:
+    """`jax.jit` of `fn` over the array leaves of an interpolator of this structure."""
+
+    def run(arrays, t):
+        a, s = iter(arrays), iter(static)
+        leaves = [next(a) if d else next(s) for d in dynamic]
+        return fn(jax.tree.unflatten(treedef, leaves), t)
+
+    return jax.jit(run)

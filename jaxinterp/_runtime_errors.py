@@ -1,0 +1,78 @@
+"""Run-time failures of a compiled call, re-raised as one readable message.
+
+A failed run-time check (`equinox.error_if`: a solver that did not converge, a non-finite frame,
+a traced `t` outside the blend's range) is a host callback that raises; XLA's runtime wraps it
+in a `jax.errors.JaxRuntimeError` (`INTERNAL: CpuCallback error calling callback: <traceback>`),
+and JAX logs the callback's traceback. `equinox.filter_jit` turns that into an
+`equinox.EquinoxRuntimeError` carrying the check's message; `readable` does the same for the
+compiled calls of `jaxinterp._programs.Programs`, from the error itself (no second run of the
+computation), and says which frames of a batch were being solved. Under a user's own `jax.jit`
+none of this code runs between the callback and the user: the error arrives as JAX wraps it,
+the check's message inside it.
+
+A Ctrl-C that lands in a host callback arrives wrapped the same way; it is raised again as
+`KeyboardInterrupt` (`raise_if_interrupted`), never swallowed.
+"""
+
+import logging
+
+import equinox as eqx
+import numpy as np
+
+#: What a failed run-time check (`equinox.error_if`, a host callback) raises out of a compiled
+#: call: `jax.errors.JaxRuntimeError` and `equinox.EquinoxRuntimeError` are `RuntimeError`s; a
+#: host solver's own `ValueError` may come through as it is. Nothing else is caught (never
+#: `KeyboardInterrupt`, a `BaseException`).
+RUNTIME_ERRORS = (RuntimeError, ValueError)
+
+#: The exception an `equinox.error_if` callback raises, as it appears in the wrapped message,
+#: and the banner that follows its message there.
+_MARK = "_EquinoxRuntimeError: "
+_BANNER = "\n\n\n--------------------"
+
+CALLBACK_LOG = logging.getLogger("jax._src.callback")
+
+
+class QuietCallbackFailure(logging.Filter):
+    """Drops JAX's log record of a failed callback (the error is raised anyway, readably)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return record.getMessage() != "jax.pure_callback failed"
+
+
+def raise_if_interrupted(err: BaseException) -> None:
+    """Raises `KeyboardInterrupt` when `err` wraps one (a Ctrl-C that landed in a host callback
+    arrives as a `JaxRuntimeError` whose message names it)."""
+    if "KeyboardInterrupt" in str(err):
+        raise KeyboardInterrupt from err
+
+
+def check_message(err: BaseException) -> str | None:
+    """The message of the `equinox.error_if` check that `err` wraps, or `None`."""
+    text = str(err)
+    if isinstance(err, eqx.EquinoxRuntimeError):
+        marker = "equinox.EquinoxRuntimeError: "
+        if marker in text:
+            return text.split(marker, 1)[1].split("\n\n---", 1)[0].strip()
+        return text
+    if _MARK not in text:
+        return None
+    return text.split(_MARK, 1)[1].split(_BANNER, 1)[0].strip()
+
+
+def readable(err: BaseException, t: np.ndarray | None = None, first: int = 0) -> BaseException:
+    """`err` as an `equinox.EquinoxRuntimeError` with the check's message alone, or `err` itself
+    when it wraps no check. For a batch (`t` 1-D, the times of the failed call, `first` the
+    index of its first frame in the whole batch), the message says which frames were solved: a
+    `vmap`-ed check reports one message for the whole call."""
+    raise_if_interrupted(err)
+    msg = check_message(err)
+    if msg is None:
+        return err
+    if t is not None and np.ndim(t) == 1 and len(t) > 1:
+        last = first + len(t) - 1
+        msg += (
+            f" (in the batched call solving frames {first} to {last},"
+            f" t = {float(t[0]):.6g} to {float(t[-1]):.6g})"
+        )
+    return eqx.EquinoxRuntimeError(msg)

@@ -1,0 +1,103 @@
+"""The compiled programs of interpolators (`jaxinterp.Programs`) and the run-time errors of a
+concrete call: shared by interpolators of the same size, owned by an object that can be passed
+and cleared, and a failing frame reported once, by frame, without computing the batch again."""
+
+import logging
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import meshes
+import numpy as np
+import pytest
+
+import jaxinterp as ji
+from jaxinterp.realize._align import AbstractAlignment, Centroid
+
+
+@pytest.fixture(scope="module")
+def pair():
+    V, F = meshes.grid(5)
+    return V, meshes.smooth_deformation(V, F, strength=0.5), F
+
+
+class Counting(AbstractAlignment):
+    """The default alignment, counting the frames it places on the host, and NaN past `bad`."""
+
+    bad: float = eqx.field(static=True, default=np.inf)
+    calls: list = eqx.field(static=True, default_factory=list)
+
+    def __call__(self, X, V0, V1, F, t):
+        jax.debug.callback(lambda t: self.calls.append(np.size(t)), t)
+        X = Centroid()(X, V0, V1, F, t)
+        return jnp.where(t > self.bad, jnp.nan, X)
+
+
+def _compiles(caplog, fn) -> int:
+    caplog.clear()
+    with caplog.at_level(logging.WARNING), jax.log_compiles():
+        fn()
+    return sum(r.getMessage().startswith("Compiling ") for r in caplog.records)
+
+
+def test_interpolators_of_one_size_share_their_programs(pair, caplog):
+    V0, V1, F = pair
+    programs = ji.Programs()
+    a = ji.Interpolator(V0, V1, F, programs=programs)
+    a(0.3)
+    a(np.array([0.2, 0.4]))
+    assert len(programs) == 1 and a.programs is programs
+    b = ji.Interpolator(2 * V0, V1 + 1, F, programs=programs)  # other vertices, same size
+    assert _compiles(caplog, lambda: (b(0.3), b(np.array([0.2, 0.4])))) == 0
+    assert len(programs) == 1
+    np.testing.assert_allclose(np.asarray(b(0.0)), 2 * V0, atol=1e-9)
+    # By default every interpolator shares `Programs.shared()`.
+    assert ji.Interpolator(V0, V1, F).programs is ji.Programs.shared()
+
+
+def test_clear_drops_the_programs_and_they_come_back(pair):
+    V0, V1, F = pair
+    programs = ji.Programs(max_size=1)
+    interp = ji.Interpolator(V0, V1, F, programs=programs)
+    X = np.asarray(interp(np.array([0.1, 0.7])))
+    ji.Interpolator(V0, V1, F, realize="baxter", programs=programs)(0.5)
+    assert len(programs) == 1  # max_size: the oldest dropped
+    programs.clear()
+    assert len(programs) == 0
+    np.testing.assert_array_equal(np.asarray(interp(np.array([0.1, 0.7]))), X)
+    with pytest.raises(ValueError, match="max_size must be at least 1"):
+        ji.Programs(max_size=0)
+
+
+def test_a_failing_frame_is_named_and_computed_once(pair):
+    V0, V1, F = pair
+    align = Counting(bad=0.6)
+    interp = ji.Interpolator(V0, V1, F, align=align, programs=ji.Programs(threads=1))
+    ts = np.array([0.1, 0.5, 0.9])
+    with pytest.raises(eqx.EquinoxRuntimeError, match=r"NaN or Inf vertices.*frame \[2\].*t = 0.9"):
+        interp(ts)
+    assert sum(align.calls) == len(ts)  # each frame placed once: the batch was not run again
+    align.calls.clear()
+    with pytest.raises(eqx.EquinoxRuntimeError, match="NaN or Inf vertices") as err:
+        interp(0.8)
+    assert sum(align.calls) == 1
+    assert "CpuCallback" not in str(err.value)
+    # Quiet realizations report it in the statistics instead.
+    quiet = ji.Interpolator(V0, V1, F, realize=ji.LSCM(solver=ji.CG(throw=False)), align=align)
+    frames = quiet.solve(ts)
+    np.testing.assert_array_equal(np.asarray(frames.stats["converged"]), [True, True, False])
+
+
+def test_a_solver_failure_is_one_readable_message(pair):
+    V0, V1, F = pair
+    realize = ji.LocalGlobal(max_steps=2)
+    interp = ji.Interpolator(V0, V1, F, realize=realize, programs=ji.Programs(threads=1))
+    with pytest.raises(eqx.EquinoxRuntimeError) as err:
+        interp(np.array([0.3, 0.6]))
+    msg = str(err.value)
+    assert msg.startswith("Local/Global ARAP did not converge within max_steps=2")
+    assert "frames 0 to 1" in msg and "CpuCallback" not in msg and "Traceback" not in msg
+    # Under the user's own `jax.jit` the error comes out of XLA as JAX wraps it: the cause is
+    # in it, after JAX's "CpuCallback error" prefix (no code of ours runs in between).
+    with pytest.raises(jax.errors.JaxRuntimeError, match="did not converge within max_steps=2"):
+        jax.jit(interp)(0.3)
