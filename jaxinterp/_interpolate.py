@@ -29,7 +29,7 @@ from jaxtyping import Array, ArrayLike, Float, Int
 
 from ._memory_check import check_batch, check_build
 from ._programs import Programs
-from ._runtime_errors import raise_if_interrupted as raise_if_interrupted
+from ._runtime_errors import ON_ERROR, raise_if_interrupted as raise_if_interrupted
 from ._sharding import solve_sharded
 from ._validation import (
     check_align,
@@ -205,7 +205,9 @@ class Interpolator(eqx.Module):
 
         **Raises:** `ValueError` for a `t` that is not finite, not a scalar or 1-D, or (when
         concrete) outside `t_range()`; `InsufficientMemoryError` (a `ValueError`) when the `T`
-        frames of a 1-D `t` would not fit in memory (see `check_memory` in the class docstring).
+        frames of a 1-D `t` would not fit in memory (see `check_memory` in the class docstring);
+        `equinox.EquinoxRuntimeError` for a run-time failure (one message naming the cause; for
+        a non-finite frame of a batch, the frame).
         """
         t = check_time(t)
         if not is_traced(t):
@@ -225,7 +227,7 @@ class Interpolator(eqx.Module):
         return frames
 
     def __call__(self, t: Float[ArrayLike, "*T"], *, devices=None) -> Float[Array, "*T V 2"]:
-        # Through the class: Equinox wraps a method looked up on the instance (~30 us a call).
+        # Through the class: Equinox wraps a method looked up on the instance (a cost per call).
         return Interpolator.solve(self, t, devices=devices).vertices
 
 
@@ -304,8 +306,10 @@ def _frames(interp: Interpolator, t, raise_non_finite: bool = True) -> Frame:
 
 
 #: The frames of a concrete call: a non-finite frame is reported after the call, by frame
-#: (`_raise_if_not_finite`), not by a check inside the compiled program.
-_frames_eager = functools.partial(_frames, raise_non_finite=False)
+#: (`_raise_if_not_finite`), not by a check inside the compiled program (unless equinox's
+#: `EQX_ON_ERROR` asks for NaN frames, no check, or a breakpoint there).
+_HOST_CHECKS = ON_ERROR == "raise"
+_frames_eager = functools.partial(_frames, raise_non_finite=not _HOST_CHECKS)
 _frame_or_raise = functools.partial(_checked_frame, raise_non_finite=True)
 
 
@@ -344,7 +348,9 @@ def _raise_if_not_finite(realization: AbstractRealization, t: np.ndarray, frames
     """`equinox.EquinoxRuntimeError` naming the frames with NaN or Inf vertices of a concrete
     call, when the realization throws (`_check_finite`'s check, made after the call)."""
     converged = frames.stats["converged"]
-    if is_traced(converged) or not _throws(realization) or np.all(np.asarray(converged)):
+    if not _HOST_CHECKS or is_traced(converged) or not _throws(realization):
+        return
+    if np.all(np.asarray(converged)):
         return  # converged frames are finite
     finite = np.all(np.isfinite(np.asarray(frames.vertices)), axis=(-2, -1))
     if np.all(finite):

@@ -19,6 +19,17 @@ import logging
 import equinox as eqx
 import numpy as np
 
+try:
+    from equinox._config import EQX_ON_ERROR as _EQX_ON_ERROR
+except ImportError:  # not a public name of equinox: assume its default
+    _EQX_ON_ERROR = "raise"
+
+#: How `equinox.error_if` reports a failed check (`EQX_ON_ERROR`, which equinox reads once when
+#: it is imported): a check made on the host after a call raises only in
+#: equinox's default mode, `"raise"`; in the others (`"nan"`, `"off"`, `"breakpoint"`) the check
+#: stays inside the program, as equinox handles it there.
+ON_ERROR: str = _EQX_ON_ERROR
+
 #: What a failed run-time check (`equinox.error_if`, a host callback) raises out of a compiled
 #: call: `jax.errors.JaxRuntimeError` and `equinox.EquinoxRuntimeError` are `RuntimeError`s; a
 #: host solver's own `ValueError` may come through as it is. Nothing else is caught (never

@@ -17,6 +17,7 @@ import meshes
 import numpy as np
 import pytest
 
+from jaxinterp import Programs
 from jaxinterp._interpolate import Interpolator, interpolate
 from jaxinterp.realize._align import Anchors, Centroid
 
@@ -127,27 +128,20 @@ def test_batch_matches_single_frames():
 
 
 def test_concrete_calls_share_one_compiled_function():
-    """A concrete call goes through `_dispatch` (a `jax.jit` kept per interpolator structure):
-    the same frame as `equinox.filter_jit`'s `_solve`, and a second interpolator of the same
-    mesh and options (other vertex values) reuses the compiled function instead of tracing."""
-    from jaxinterp import _interpolate
-
+    """A concrete call goes through the interpolator's `Programs` (a `jax.jit` kept per
+    interpolator structure): the same frame as the traced path (`equinox.filter_jit`, inlined
+    under `jax.jit`), and a second interpolator of the same mesh and options (other vertex
+    values) reuses the compiled program instead of tracing."""
     interp = interpolator("disk", "log")
     t = np.float64(0.3)
-    np.testing.assert_array_equal(
-        np.asarray(interp(t)), np.asarray(_interpolate._solve(interp, jnp.asarray(t)).vertices)
-    )
-    V0, V1, F = pair("disk")
-    other = Interpolator(V0 * 2.0, V1 * 2.0, F)
-    before = dict(_interpolate._COMPILED)
-    traces = [f._cache_size() for f in before.values()]
-    np.testing.assert_allclose(np.asarray(other(t)), 2 * np.asarray(interp(t)), atol=1e-10)
-    assert dict(_interpolate._COMPILED).keys() == before.keys()
-    assert [f._cache_size() for f in before.values()] == traces
-    # Under a transformation the call is traced as before (filter_jit inlines).
-    # (see test_eager_batches_run_in_chunks for the batches)
     jitted = jax.jit(lambda t: interp(t))(jnp.asarray(t))
     np.testing.assert_allclose(np.asarray(jitted), np.asarray(interp(t)), atol=1e-12)
+    V0, V1, F = pair("disk")
+    programs = interp.programs
+    before = len(programs)
+    other = Interpolator(V0 * 2.0, V1 * 2.0, F)
+    np.testing.assert_allclose(np.asarray(other(t)), 2 * np.asarray(interp(t)), atol=1e-10)
+    assert other.programs is programs and len(programs) == before
 
 
 @pytest.mark.parametrize(
@@ -155,36 +149,37 @@ def test_concrete_calls_share_one_compiled_function():
     [(64, 10_000, 2), (64, 1_000, 2), (5, 96, 2), (3, 50, 4), (7, 200_000, 3)],
 )
 def test_chunking_of_eager_batches(T, n_faces, threads):
-    from jaxinterp._interpolate import CHUNK_FACES, _chunks
+    from jaxinterp._batching import CHUNK_FACES, chunks
 
-    k, c = _chunks(T, n_faces, threads)
+    k, c = chunks(T, n_faces, threads)
     assert k * c >= T and (k - 1) * c < T  # no chunk only of padding
     assert c <= max(1, CHUNK_FACES // n_faces) and k >= min(T, threads)
 
 
 def test_eager_batches_run_in_chunks(monkeypatch):
     """An eager batch runs the compiled `vmap`-ed computation on chunks of its frames in threads
-    (`_in_chunks`): the frames and statistics are those of one `vmap`-ed call, also when the
-    last chunk is padded, and a run-time error in a chunk is Equinox's readable one."""
-    from jaxinterp import _interpolate
+    (`jaxinterp._batching.in_chunks`): the frames and statistics are those of one `vmap`-ed
+    call, also when the last chunk is padded, and a run-time error in a chunk is Equinox's
+    readable one, naming the chunk's frames."""
+    from jaxinterp import _batching, _programs
     from jaxinterp.realize._local_global import LocalGlobal
 
-    interp = interpolator("disk", "log")
+    V0, V1, F = pair("disk")
+    n_faces = F.shape[0]
     ts = np.linspace(0.0, 1.0, 7)
-    whole = _interpolate._solve(interp, jnp.asarray(ts))
+    whole = Interpolator(V0, V1, F, programs=Programs(threads=1)).solve(ts)  # one chunk
+    assert _batching.chunks(7, n_faces, 2, 2 * n_faces) == (4, 2)  # the last one padded
+    programs = Programs(threads=2, chunk_faces=2 * n_faces)  # 2 frames a chunk
     calls = []
-    real = _interpolate._in_chunks
-    monkeypatch.setattr(_interpolate, "CHUNK_FACES", 2 * interp.conn.n_faces)  # 2 frames a chunk
-    monkeypatch.setattr(_interpolate, "host_threads", lambda: 2)
-    monkeypatch.setattr(_interpolate, "_in_chunks", lambda *a: calls.append(a) or real(*a))
-    chunked = interp.solve(ts)
-    assert len(calls) == 1  # 4 chunks of 2 frames, the last one padded
+    real = _programs.in_chunks
+    monkeypatch.setattr(_programs, "in_chunks", lambda *a: calls.append(a) or real(*a))
+    chunked = Interpolator(V0, V1, F, programs=programs).solve(ts)
+    assert len(calls) == 1
     np.testing.assert_allclose(np.asarray(chunked.vertices), np.asarray(whole.vertices), atol=1e-12)
     for key, value in whole.stats.items():
         np.testing.assert_allclose(np.asarray(chunked.stats[key]), np.asarray(value), atol=1e-12)
-    V0, V1, F = pair("disk")
-    failing = Interpolator(V0, V1, F, realize=LocalGlobal(max_steps=2))
-    with pytest.raises(eqx.EquinoxRuntimeError, match="did not converge"):
+    failing = Interpolator(V0, V1, F, realize=LocalGlobal(max_steps=2), programs=programs)
+    with pytest.raises(eqx.EquinoxRuntimeError, match=r"did not converge.*frames 0 to 1"):
         failing(ts[:4])
 
 

@@ -137,7 +137,6 @@ def test_horse_far_from_the_origin_keeps_its_shape():
 
 def test_dispatch_does_not_swallow_an_interrupt(grid_pair, monkeypatch):
     V0, V1, F = grid_pair
-    interp = ji.Interpolator(V0, V1, F, realize="lscm")
 
     def compiled(*args):
         def run(arrays, t):
@@ -145,10 +144,14 @@ def test_dispatch_does_not_swallow_an_interrupt(grid_pair, monkeypatch):
 
         return run
 
-    monkeypatch.setattr(_interpolate, "_COMPILED", {})
-    monkeypatch.setattr(_interpolate, "_compiled_frames", compiled)
+    from jaxinterp import _programs
+
+    monkeypatch.setattr(_programs, "_compile", compiled)
+    interp = ji.Interpolator(V0, V1, F, realize="lscm", programs=ji.Programs())
     with pytest.raises(KeyboardInterrupt):
         interp(0.5)  # before: caught, computed again, returned
+    with pytest.raises(KeyboardInterrupt):
+        interp(np.array([0.2, 0.5]))  # a batch too
 
 
 # ------------------------------------------------------------------------------------------------
