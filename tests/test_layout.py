@@ -1,5 +1,5 @@
-"""The package's import graph: the data goes one way through the stages, and no module imports
-itself back (directly or around a circle).
+"""The package's layout: the data goes one way through the stages, no module imports itself back
+(directly or around a circle), and no module is longer than a reader can hold (`MAX_LINES`).
 
 Every import inside `jaxinterp` is read from the source (at module level and inside functions,
 since a deferred import is still a dependency), resolved to the module it names, and checked:
@@ -146,3 +146,16 @@ def test_no_import_from_a_higher_stage(graph):
             if dep_package != package and dep_level >= level:
                 upward.append(f"{module} (stage {package or 'frame'}) -> {dep}")
     assert not upward, "imports from a higher or sibling stage:\n" + "\n".join(upward)
+
+
+#: A module a reader can hold in mind.
+MAX_LINES = 450
+
+
+def test_no_module_is_longer_than_a_reader_can_hold():
+    long = {
+        name: n
+        for name, path in _modules().items()
+        if (n := len(path.read_text().splitlines())) > MAX_LINES
+    }
+    assert not long, f"modules over {MAX_LINES} lines: {long}"
