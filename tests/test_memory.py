@@ -81,13 +81,15 @@ def test_each_built_in_realization_declares_its_model(name):
 
 def test_the_factor_cache_is_read_from_the_solvers():
     # CETM: about 10 factorizations a frame; with cache_size=20 the factors of 2 frames stay
-    cetm = ji.CETM(newton_solver=ji.CG(), solver=ji.Cholesky(cache_size=20))
-    assert cetm.solvers() == (ji.CG(), ji.Cholesky(cache_size=20))
+    cholesky = ji.Cholesky(cache_size=20)  # (each Cholesky owns its host solver)
+    cetm = ji.CETM(newton_solver=ji.CG(), solver=cholesky)
+    assert cetm.solvers() == (ji.CG(), cholesky)
     m, n = MODELS["cetm"], max(100_890, 2 * 51_117)  # n = max(F, 2 V)
     expected = int(m.fixed + n * m.per_face + n * m.factors * (2 - 1))
     assert estimate_memory(51_117, 100_890, cetm, 256, batch=1) == expected
     assert ji.LSCM(solver=ji.CG()).solvers() == (ji.CG(),)
-    assert ji.LocalGlobal().solvers() == (ji.LocalGlobal().solver,)
+    local_global = ji.LocalGlobal()
+    assert local_global.solvers() == (local_global.solver,)
 
 
 def test_check_memory_refuses_what_does_not_fit():
