@@ -26,7 +26,7 @@ STAGES = {
     "realize": 3,
     "": 4,  # the frame: jaxinterp._interpolate, _cache, _lazy
     "inputs": 4,
-    "plot": 4,
+    "plot": 5,  # above inputs: its animations are written by the one atomic writer
     "poses": 5,
     "deform": 5,
     "_cli": 6,

@@ -1,27 +1,19 @@
 r"""Animations of a sequence of frames (GIF through Pillow, MP4 through ffmpeg), optionally coloured
-by per-face values or the checkerboard texture; written to a temporary file and moved into place.
+by per-face values or the checkerboard texture; written atomically (`jaxinterp.inputs._atomic`).
 """
 
 from __future__ import annotations
 
 import os
 import pathlib
-import secrets
 import shutil
 import subprocess
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any, cast
+from typing import Any, cast
 
 import numpy as np
 
 from . import _colors, _common
-
-if TYPE_CHECKING:  # pragma: no cover
-    pass
-
-
-def _temp_path(path: pathlib.Path) -> pathlib.Path:
-    return path.with_name(f".{path.stem}.{secrets.token_hex(4)}.tmp{path.suffix}")
 
 
 def save_animation(
@@ -130,9 +122,10 @@ def save_animation(
         fig.canvas.draw()
         return np.asarray(cast(Any, fig.canvas).buffer_rgba())[..., :3].copy()
 
+    from ..inputs._atomic import atomic_path  # (`jaxinterp.inputs` imports JAX: only now)
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _temp_path(path)
-    try:
+    with atomic_path(path) as tmp:  # complete under its name, or not there
         if suffix == ".gif":
             from PIL import Image
 
@@ -168,8 +161,4 @@ def save_animation(
             err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
             if proc.wait() != 0:
                 raise RuntimeError(f"ffmpeg failed writing {path}: {err.strip()}")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
