@@ -207,7 +207,7 @@ def test_gradients_match_finite_differences(blob, backend, rng):
     positions = jnp.asarray(interp.V0)[pins] + 0.1
 
     def loss_laplacian(w, r):
-        x, _ = solve_pinned(type(L)(L.edges, w, L.n_vertices), pins, r, options=chol)
+        x, _ = solve_pinned(type(L)(L.edges, w, L.n_vertices), pins, r, solver=chol)
         return jnp.sum(W * x)
 
     def loss_lscm(w, p):
@@ -239,7 +239,7 @@ def test_batched_parallel_path_equals_the_sequential_one(blob, rng):
     def functions(chol):
         def one(s, r):
             Ls = type(L)(L.edges, s * L.weights, L.n_vertices)
-            return solve_pinned(Ls, conn.pins, r, options=chol)[0]
+            return solve_pinned(Ls, conn.pins, r, solver=chol)[0]
 
         def one_lscm(s, r):
             Ls = type(L)(L.edges, s * L.weights, L.n_vertices)
@@ -410,7 +410,7 @@ def test_a_program_that_outlives_its_solver_still_solves(blob, rng):
     @jax.jit
     def f(w):
         Ls = type(L)(L.edges, w, L.n_vertices)
-        return solve_pinned(Ls, conn.pins, rhs, options=ji.Cholesky())[0]
+        return solve_pinned(Ls, conn.pins, rhs, solver=ji.Cholesky())[0]
 
     f(L.weights)
     gc.collect()

@@ -111,16 +111,16 @@ def solve_pinned(
     rhs: Float[Array, "V ..."],
     *,
     x0: Float[Array, "V ..."] | None = None,
-    options: LinearSolver | None = None,
+    solver: LinearSolver | None = None,
 ) -> tuple[Float[Array, "V ..."], SolveStats]:
     """Solves `L_II x_I = rhs_I` with `x = 0` at the `pinned` vertices (a Dirichlet problem).
 
     The pinned rows and columns are replaced by the identity, so the system stays symmetric
     positive definite on a connected mesh; `rhs` is `(V,)` or `(V, C)` (each column separately).
-    `options` is a `jaxinterp.CG` or `jaxinterp.Cholesky` (default: `default_solver()`).
+    `solver` is a `jaxinterp.CG` or `jaxinterp.Cholesky` (default: `default_solver()`).
     Differentiable with respect to `L.weights` and `rhs`. Returns `(x, SolveStats)`.
     """
-    options = default_solver() if options is None else options
+    solver = default_solver() if solver is None else solver
     column = rhs.ndim == 1
     b = rhs[:, None] if column else rhs
     free = jnp.ones((L.n_vertices, 1), dtype=b.dtype).at[pinned].set(0.0)
@@ -132,7 +132,7 @@ def solve_pinned(
     start = None if x0 is None else free * (x0[:, None] if column else x0)
     matrix = PinnedMatrix(L.edges, L.weights, pinned, n=L.n_vertices)
     system = SPDSystem(matvec, diagonal=diag, matrix=matrix)
-    x, stats = options.solve(system, free * b, start)
+    x, stats = solver.solve(system, free * b, start)
     x = free * x
     return (x[:, 0] if column else x), stats
 
@@ -156,7 +156,7 @@ def poisson_rhs(
 
 
 def poisson_solve(
-    L: EdgeLaplacian, b: Float[Array, "V 2"], pin: Array, x0: Array, options: LinearSolver
+    L: EdgeLaplacian, b: Float[Array, "V 2"], pin: Array, x0: Array, solver: LinearSolver
 ) -> tuple[Float[Array, "V 2"], SolveStats]:
     """Solves `L x = b` with vertex `pin` held at 0 (the translation gauge): `(x, stats)`."""
-    return solve_pinned(L, jnp.reshape(pin, (1,)), b, x0=x0 - x0[pin], options=options)
+    return solve_pinned(L, jnp.reshape(pin, (1,)), b, x0=x0 - x0[pin], solver=solver)

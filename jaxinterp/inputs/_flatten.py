@@ -92,13 +92,13 @@ def isometric_soup(X: Float[Array, "F 3 3"]) -> Float[Array, "F 3 2"]:
 
 
 @eqx.filter_jit
-def _flatten(V3: Float[Array, "V 3"], conn: Connectivity, options: CG):
+def _flatten(V3: Float[Array, "V 3"], conn: Connectivity, solver: CG):
     P = isometric_soup(V3[conn.F])
     L = edge_laplacian(cotangents(P), conn.face_edges, conn.edges, conn.n_vertices)
     a, b = conn.pins[0], conn.pins[1]
     d = jnp.linalg.norm(V3[b] - V3[a])
     pin_positions = jnp.stack([jnp.zeros(2, V3.dtype), jnp.stack([d, jnp.zeros((), V3.dtype)])])
-    X, stats = lscm(L, conn, conn.pins, pin_positions, solver=options)
+    X, stats = lscm(L, conn, conn.pins, pin_positions, solver=solver)
     area = jnp.sum(triangle_areas(P))
     X = normalize_area(X, conn.F, area)
     X = X - area_centroid(X, conn.F)
@@ -162,7 +162,7 @@ def flatten(
     faces: Int[ArrayLike, "F 3"],
     *,
     method: str = "auto",
-    options: CG = FLATTEN_CG,
+    solver: CG = FLATTEN_CG,
 ) -> Mesh:
     r"""Flattens a disk-topology 3D triangle surface into a planar `Mesh`: LSCM, or an injective
     method where LSCM folds.
@@ -211,7 +211,7 @@ def flatten(
     - `surface_vertices`: `(V, 3)` vertex positions (`(V, 2)` is read as z = 0).
     - `faces`: `(F, 3)` vertex indices, consistently oriented.
     - `method`: `"auto"` (default), `"lscm"` or `"injective"`.
-    - `options`: the CG options of the LSCM solve (`jaxinterp.CG`).
+    - `solver`: the CG of the LSCM solve (`jaxinterp.CG`; the keyword of every solve).
 
     **Returns:** a `jaxinterp.Mesh` with the same vertices (in the same order) and faces.
 
@@ -242,7 +242,7 @@ def flatten(
     if method != "injective":
         with float64_cpu():
             conn = connectivity(F, n)
-            quiet = dataclasses.replace(options, throw=False)  # non-convergence is raised below
+            quiet = dataclasses.replace(solver, throw=False)  # non-convergence is raised below
             X, _, stats = _flatten(jnp.asarray(V), conn, quiet)
             X = np.asarray(X, dtype=np.float64)
             converged = bool(stats.converged)
@@ -250,7 +250,7 @@ def flatten(
         if not converged:
             raise ValueError(
                 f"flatten: the LSCM solve did not converge ({steps} CG steps, relative residual "
-                f"{residual:.3g}); raise options.max_steps or loosen options.rtol"
+                f"{residual:.3g}); raise solver.max_steps or loosen solver.rtol"
             )
         flipped = np.flatnonzero(signed_areas(X, F) <= 0)
         if not flipped.size:

@@ -125,12 +125,12 @@ def bff_flatten(
     free = interior_mask(conn, ell.dtype)
     omega = free * (2 * jnp.pi - theta)
     L = intrinsic_laplacian(lengths, conn)
-    u, s1 = solve_pinned(L, conn.boundary, -omega, options=angle_solver(solver))
+    u, s1 = solve_pinned(L, conn.boundary, -omega, solver=angle_solver(solver))
     b = conn.boundary
     k = (jnp.pi - theta)[b] + L.mv(u)[b]
     Xb, closure = boundary_curve(k, l_boundary)
     fixed = jnp.zeros((conn.n_vertices, 2), dtype=ell.dtype).at[b].set(Xb)
-    Xi, s2 = solve_pinned(L, conn.boundary, -L.mv(fixed), options=solver)
+    Xi, s2 = solve_pinned(L, conn.boundary, -L.mv(fixed), solver=solver)
     X = Xi + fixed
     stats = {
         "cg_steps": s1.steps + s2.steps,

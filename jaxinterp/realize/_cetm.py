@@ -171,7 +171,7 @@ def newton(
 
     def body(s: _State):
         H = _hessian(s.u, ell, conn)
-        d, st = solve_pinned(H, conn.boundary, -s.g, options=newton_solver)
+        d, st = solve_pinned(H, conn.boundary, -s.g, solver=newton_solver)
         gd = jnp.sum(s.g * d)
         slack = 64 * eps * _energy_scale(s.u, ell, conn)
 
@@ -226,7 +226,7 @@ def _flat_scale_factors(ell, conn, *, newton_options, solver):
     ell = jax.lax.stop_gradient(ell)
     u_star, stats = newton(ell, conn, **newton_options)
     du, st = solve_pinned(
-        _hessian(u_star, ell, conn), conn.boundary, cetm_gradient(u_star, ell, conn), options=solver
+        _hessian(u_star, ell, conn), conn.boundary, cetm_gradient(u_star, ell, conn), solver=solver
     )
     return u_star - du, dict(stats, cg_steps=stats["newton_solver_steps"] + st.steps)
 
@@ -247,7 +247,7 @@ def _flat_scale_factors_jvp(primals, tangents, *, newton_options, solver):
     H = _hessian(u, ell, conn)
     # The tangent of `-H^{-1} g(u, e)` in `e` alone: the solve's tangent is linear in `d ell`
     # (its run-time checks look at the primal solve only, whose right-hand side is ~0).
-    step = lambda e: -solve_pinned(H, conn.boundary, cetm_gradient(u, e, conn), options=solver)[0]
+    step = lambda e: -solve_pinned(H, conn.boundary, cetm_gradient(u, e, conn), solver=solver)[0]
     _, du = jax.jvp(step, (ell,), (t_ell,))
     return (u, stats), (du, jax.tree.map(lambda _: None, stats))
 

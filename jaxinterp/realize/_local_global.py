@@ -290,7 +290,7 @@ class LocalGlobal(AbstractRealization):
 
     def _precondition(self, r: Array, args: _Args) -> Array:
         """`Delta_cor^-1 r` with the pinned vertex held at 0 (the global step's solve)."""
-        return solve_pinned(args.L, args.conn.pins[:1], r, options=self.solver)[0]
+        return solve_pinned(args.L, args.conn.pins[:1], r, solver=self.solver)[0]
 
     def _solve(self, X0: Array, args: _Args) -> tuple[Array, tuple[Array, Array]]:
         if self.mode == "aeap":
