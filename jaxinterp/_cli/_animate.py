@@ -208,14 +208,11 @@ def animate(args: argparse.Namespace) -> int:
     record, X, done, created = _start_run(
         args, out, identity, manifest, kept, paths, frame_names, keys.shape[1], F_file
     )
-    try:
+    with record.abandoned_on_error(created):
         return _animate_into(
             args, record, kf, keys, F_file, F, ts, times, X, done, frame_names, figures,
             animation, options,
         )  # fmt: skip
-    except BaseException:
-        record.abandon(created)
-        raise
 
 
 def _animate_into(

@@ -129,14 +129,11 @@ def interpolate(args: argparse.Namespace) -> int:
     record, X, done, created = _start_run(
         args, out, identity, manifest, kept, inputs, frame_names, V0.shape[0], F_file
     )
-    try:
+    with record.abandoned_on_error(created):
         return _interpolate_into(
             args, record, interp, ts, X, done, V0, V1, F_file, F, frame_names, figures,
             animation, previous,
         )  # fmt: skip
-    except BaseException:
-        record.abandon(created)
-        raise
 
 
 def _interpolate_into(

@@ -25,6 +25,7 @@ JSON files are written as strict JSON (`strict_json`): no `NaN` or `Infinity`.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -32,7 +33,7 @@ import os
 import pathlib
 import secrets
 import shutil
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 MANIFEST = ".jaxinterp-run.json"
@@ -242,3 +243,12 @@ class RunRecord:
                     self.out.rmdir()
                 except OSError:
                     pass
+
+    @contextlib.contextmanager
+    def abandoned_on_error(self, created_out: bool) -> Iterator[None]:
+        """The block that writes the run: any error or interrupt in it `abandon`s the run."""
+        try:
+            yield
+        except BaseException:
+            self.abandon(created_out)
+            raise
