@@ -101,12 +101,21 @@ class Centroid(AbstractAlignment):
         return _rotate(X - area_centroid(X, F), t * theta - phi) + c
 
 
+def _plain_index(i):
+    """A NumPy integer as a Python `int` (a static field must be hashable and not an array)."""
+    return int(i) if isinstance(i, np.integer) else i
+
+
+def _plain_edge(edge):
+    return tuple(_plain_index(i) for i in edge) if isinstance(edge, tuple | list) else edge
+
+
 class Anchors(AbstractAlignment):
     """Chen et al. 2013's rule: `vertex` moves linearly; the direction of `edge = (i, j)` turns by
     `t` times its total angle from source to target (the principal value, in (-pi, pi])."""
 
-    vertex: int = eqx.field(static=True)
-    edge: tuple[int, int] = eqx.field(static=True)
+    vertex: int = eqx.field(static=True, converter=_plain_index)
+    edge: tuple[int, int] = eqx.field(static=True, converter=_plain_edge)
 
     def __check_init__(self):
         ok = lambda i: isinstance(i, int | np.integer) and not isinstance(i, bool)
