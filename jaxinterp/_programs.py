@@ -52,6 +52,7 @@ class Programs:
     """
 
     _shared: ClassVar["Programs | None"] = None
+    _shared_lock: ClassVar[threading.Lock] = threading.Lock()
 
     def __init__(
         self, max_size: int = 64, threads: int | None = None, chunk_faces: int = CHUNK_FACES
@@ -72,9 +73,10 @@ class Programs:
     @classmethod
     def shared(cls) -> "Programs":
         """The programs every interpolator built without `programs=` uses."""
-        if cls._shared is None:
-            cls._shared = cls()
-        return cls._shared
+        with cls._shared_lock:
+            if cls._shared is None:
+                cls._shared = cls()
+            return cls._shared
 
     def __len__(self) -> int:
         """The number of programs kept."""

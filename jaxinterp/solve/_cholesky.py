@@ -156,7 +156,10 @@ class Cholesky(AbstractLinearSolver):
         self, system: SPDSystem, b: Float[Array, "..."], x0: Float[Array, "..."] | None = None
     ) -> tuple[Float[Array, "..."], SolveStats]:
         """Factors `system.matrix` on the host and solves (`x0` unused). The relative residual
-        is checked after the solve, so a failed factorization is reported like a CG failure."""
+        is checked after the solve, so a solve that lost its accuracy (or a frame of non-finite
+        weights, solved as NaN) is reported like a CG failure; a factorization that the backend
+        refuses (a zero pivot of a singular matrix) raises the backend's error through the
+        callback (`docs/errors.md`)."""
         M = system.matrix
         if M is None:
             raise ValueError("Cholesky needs the system's sparse terms (SPDSystem(matrix=...))")

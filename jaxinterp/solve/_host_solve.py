@@ -13,7 +13,6 @@ handle then gets an adopted solver, one of at most `MAX_ADOPTED` kept for such p
 from __future__ import annotations
 
 import collections
-import concurrent.futures
 import functools
 import threading
 
@@ -27,7 +26,7 @@ from ._host_pattern import Pattern
 from ._host_solver import HostSolver, host_threads, lookup
 from ._interface import PinnedMatrix
 
-__all__ = ["RETAIN", "host_spd_solve", "host_threads", "thread_pool"]
+__all__ = ["RETAIN", "host_spd_solve", "host_threads"]
 
 
 def _unpack(ints, floats, *, sizes, rhs_shape):
@@ -114,18 +113,3 @@ def assemble(edges, weights, n, boundary, nxt, prv, pins, lscm: bool):
     """The pinned matrix as a SciPy CSC matrix (for tests and benchmarks)."""
     p = Pattern(edges, boundary, nxt, prv, n, lscm)
     return p.matrix(p.values(np.asarray(weights, dtype=np.float64), np.asarray(pins)))
-
-
-_POOLS: dict[tuple[str, int], concurrent.futures.ThreadPoolExecutor] = {}
-_POOLS_LOCK = threading.Lock()
-
-
-def thread_pool(name: str, threads: int) -> concurrent.futures.ThreadPoolExecutor:
-    """The pool of `threads` threads named `jaxinterp-<name>`, made on first use: the pool of
-    the frames of an eager batch (`jaxinterp._interpolate`); host solvers have their own."""
-    with _POOLS_LOCK:
-        if (name, threads) not in _POOLS:
-            _POOLS[name, threads] = concurrent.futures.ThreadPoolExecutor(
-                max_workers=threads, thread_name_prefix=f"jaxinterp-{name}"
-            )
-        return _POOLS[name, threads]

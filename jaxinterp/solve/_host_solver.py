@@ -236,51 +236,53 @@ class HostSolver:
                 "HostSolver as Cholesky(host=...))"
             )
         start = time.perf_counter()
-        # Under `vmap` (method "expand_dims") unbatched arguments carry leading axes of size 1.
-        edges = np.asarray(edges).reshape(-1, 2)
-        boundary, nxt, prv = (np.asarray(x).reshape(-1) for x in (boundary, nxt, prv))
-        weights = np.asarray(weights, dtype=np.float64)
-        pins = np.asarray(pins)
-        b = np.asarray(b, dtype=np.float64)
-        batch = np.broadcast_shapes(weights.shape[:-1], pins.shape[:-1], b.shape[:-2])
-        wb = np.broadcast_to(weights, batch + weights.shape[-1:]).reshape(-1, weights.shape[-1])
-        pb = np.broadcast_to(pins, batch + pins.shape[-1:]).reshape(-1, pins.shape[-1])
-        b = np.broadcast_to(b, batch + b.shape[-2:])
-        bb = b.reshape((-1,) + b.shape[-2:])
-        out = np.empty(bb.shape)
-        # Frames with no metric (all weights zero: the structure-only states that optimistix
-        # fills with zeros, e.g. the linearization it keeps before its first step) solve to
-        # zero, the pseudo-inverse's answer; frames with non-finite weights to NaN (the JAX
-        # side's residual check reports them). Neither is factored: either would stop a
-        # factorization made from scratch at a zero pivot, or fill a kept one with NaN.
-        no_metric = ~np.any(wb != 0, axis=1)
-        not_finite = ~np.all(np.isfinite(wb), axis=1)
-        live = np.flatnonzero(~(no_metric | not_finite))
-        out[no_metric] = 0.0
-        out[not_finite] = np.nan
-        if live.size == 0:
+        try:  # every callback counted, whatever its end
+            # Under `vmap` (method "expand_dims") unbatched arguments carry leading axes of size 1.
+            edges = np.asarray(edges).reshape(-1, 2)
+            boundary, nxt, prv = (np.asarray(x).reshape(-1) for x in (boundary, nxt, prv))
+            weights = np.asarray(weights, dtype=np.float64)
+            pins = np.asarray(pins)
+            b = np.asarray(b, dtype=np.float64)
+            batch = np.broadcast_shapes(weights.shape[:-1], pins.shape[:-1], b.shape[:-2])
+            wb = np.broadcast_to(weights, batch + weights.shape[-1:]).reshape(-1, weights.shape[-1])
+            pb = np.broadcast_to(pins, batch + pins.shape[-1:]).reshape(-1, pins.shape[-1])
+            b = np.broadcast_to(b, batch + b.shape[-2:])
+            bb = b.reshape((-1,) + b.shape[-2:])
+            out = np.empty(bb.shape)
+            # Frames with no metric (all weights zero: the structure-only states that optimistix
+            # fills with zeros, e.g. the linearization it keeps before its first step) solve to
+            # zero, the pseudo-inverse's answer; frames with non-finite weights to NaN (the JAX
+            # side's residual check reports them). Neither is factored: either would stop a
+            # factorization made from scratch at a zero pivot, or fill a kept one with NaN.
+            no_metric = ~np.any(wb != 0, axis=1)
+            not_finite = ~np.all(np.isfinite(wb), axis=1)
+            live = np.flatnonzero(~(no_metric | not_finite))
+            out[no_metric] = 0.0
+            out[not_finite] = np.nan
+            if live.size == 0:
+                return out.reshape(b.shape)
+            if live.size < wb.shape[0]:
+                wb, pb, bb = wb[live], pb[live], bb[live]
+            backend = resolve_backend(backend)
+            if backend not in BACKENDS:
+                raise ValueError(f"backend must be one of {sorted(BACKENDS)}, got {backend!r}")
+            pattern = self._cache.pattern(edges, boundary, nxt, prv, n, lscm)
+            entries = self._cache.acquire(pattern, backend, wb, pb, self._map)
+            try:
+
+                def solve(k: int) -> None:
+                    rhs = bb[k].reshape(-1) if lscm else bb[k]
+                    x = entries[k].factor.solve(np.ascontiguousarray(rhs))
+                    out[live[k]] = x.reshape(bb[k].shape)
+
+                self._map(solve, list(range(len(entries))), entries[0].factor.releases_gil, pattern)
+            finally:
+                self._cache.release(entries)
             return out.reshape(b.shape)
-        if live.size < wb.shape[0]:
-            wb, pb, bb = wb[live], pb[live], bb[live]
-        backend = resolve_backend(backend)
-        if backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {sorted(BACKENDS)}, got {backend!r}")
-        pattern = self._cache.pattern(edges, boundary, nxt, prv, n, lscm)
-        entries = self._cache.acquire(pattern, backend, wb, pb, self._map)
-        try:
-
-            def solve(k: int) -> None:
-                rhs = bb[k].reshape(-1) if lscm else bb[k]
-                x = entries[k].factor.solve(np.ascontiguousarray(rhs))
-                out[live[k]] = x.reshape(bb[k].shape)
-
-            self._map(solve, list(range(len(entries))), entries[0].factor.releases_gil, pattern)
         finally:
-            self._cache.release(entries)
             with self._lock:
                 self._calls += 1
                 self._host_s += time.perf_counter() - start
-        return out.reshape(b.shape)
 
 
 def _close_all() -> None:
