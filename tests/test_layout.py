@@ -4,8 +4,8 @@
 Every import inside `jaxinterp` is read from the source (at module level and inside functions,
 since a deferred import is still a dependency), resolved to the module it names, and checked:
 
-- no circle among modules (an import for annotations only, under `if TYPE_CHECKING:`, does not
-  run and is not counted here; it still counts for the stage rule);
+- no circle among modules (an import for annotations only, under `if TYPE_CHECKING:`, counts
+  too: a type that names its importer is a circle for the reader and the type checker);
 - a module imports only from its own subpackage or from a lower stage (`STAGES`); the
   top-level package (all the public names) only from the command line.
 """
@@ -42,25 +42,11 @@ def _modules() -> dict[str, pathlib.Path]:
     return {_module_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
 
 
-def _type_only(tree: ast.Module) -> set[int]:
-    """The ids of the import nodes under `if TYPE_CHECKING:` (annotations only)."""
-    out = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
-            out |= {id(n) for stmt in node.body for n in ast.walk(stmt)}
-    return out
-
-
-def _imports(name: str, path: pathlib.Path, modules, *, types: bool = True) -> set[str]:
-    """The modules of the package that `name` imports (with `types=False`, not counting the
-    imports for annotations only, under `if TYPE_CHECKING:`)."""
+def _imports(name: str, path: pathlib.Path, modules) -> set[str]:
+    """The modules of the package that `name` imports."""
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found = set()
-    tree = ast.parse(path.read_text())
-    skip = set() if types else _type_only(tree)
-    for node in ast.walk(tree):
-        if id(node) in skip:
-            continue
+    for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package.split(".")[: len(package.split(".")) - node.level + 1]
@@ -83,14 +69,6 @@ def graph() -> dict[str, set[str]]:
     return {name: _imports(name, path, modules) for name, path in modules.items()}
 
 
-@pytest.fixture(scope="module")
-def run_time_graph() -> dict[str, set[str]]:
-    """The imports that run: a module may name a type of a module that imports it, for its
-    annotations (`if TYPE_CHECKING:`), within the same stage."""
-    modules = _modules()
-    return {name: _imports(name, path, modules, types=False) for name, path in modules.items()}
-
-
 def _stage(module: str) -> tuple[str, int]:
     parts = module.split(".")
     package = parts[1] if len(parts) > 2 or module.endswith("__init__") else ""
@@ -109,8 +87,7 @@ def test_the_graph_is_read(graph):
     assert len(graph) > 40
 
 
-def test_no_circle_of_imports(run_time_graph):
-    graph = run_time_graph
+def test_no_circle_of_imports(graph):
     state: dict[str, int] = {}  # 1 on the current path, 2 done
     path: list[str] = []
 

@@ -2,8 +2,9 @@
 
 Two levels, both owned by one solver:
 
-- a `Pattern` per sparsity pattern, found by comparing the structure arrays (not by hashing
-  them), at most `max_patterns` of them (least recently used first out);
+- a `KeptPattern` per sparsity pattern (its `Pattern` and its factorizations), found by
+  comparing the structure arrays (not by hashing them), at most `max_patterns` of them (least
+  recently used first out);
 - the numeric factorizations of a pattern, keyed by a hash of the matrix's values (weights and
   pins), so that repeated solves with one matrix (Local/Global's iterations, the backward solve
   of `jax.grad`) cost one back-substitution each. A call whose frames are the previous call's
@@ -53,6 +54,28 @@ class Entry:
         self.users = 0  # solves in progress with this factorization
 
 
+class KeptPattern(Pattern):
+    """A sparsity pattern with the numeric factorizations the cache keeps for it."""
+
+    def __init__(self, edges, boundary, nxt, prv, n: int, lscm: bool):
+        super().__init__(edges, boundary, nxt, prv, n, lscm)
+        # numeric factorizations of this pattern: content key -> Entry, least recent first
+        self.entries: collections.OrderedDict[bytes, Entry] = collections.OrderedDict()
+        self.free: list[Factor] = []  # recyclable factorizations with stale values
+        self.recent: list[Entry] = []  # the frames of the last call (protected from eviction)
+        self.max_batch = 1
+
+    @property
+    def n_entries(self) -> int:
+        return len(self.entries) + len(self.free)
+
+    @property
+    def n_bytes(self) -> int:
+        return sum(e.factor.n_bytes for e in self.entries.values()) + sum(
+            f.n_bytes for f in self.free
+        )
+
+
 #: `map(fn, items, releases_gil, pattern)`: `[fn(x) for x in items]`, possibly in threads.
 Mapper = Callable[[Callable, list, bool, Pattern], list]
 
@@ -69,7 +92,7 @@ class FactorCache:
     def __init__(self, max_factors: int, max_bytes: float, retain: int, max_patterns: int):
         self.max_factors, self.max_bytes = max_factors, max_bytes
         self.retain, self.max_patterns = retain, max_patterns
-        self.patterns: collections.OrderedDict[int, Pattern] = collections.OrderedDict()
+        self.patterns: collections.OrderedDict[int, KeptPattern] = collections.OrderedDict()
         self.lock = threading.RLock()
         self.reset_counters()
 
@@ -96,13 +119,13 @@ class FactorCache:
                 )
             self.reset_counters()
 
-    def pattern(self, edges, boundary, nxt, prv, n: int, lscm: bool) -> Pattern:
+    def pattern(self, edges, boundary, nxt, prv, n: int, lscm: bool) -> KeptPattern:
         with self.lock:
             for k, p in self.patterns.items():
                 if p.matches(edges, boundary, nxt, prv, n, lscm):
                     self.patterns.move_to_end(k)
                     return p
-        p = Pattern(edges, boundary, nxt, prv, n, lscm)
+        p = KeptPattern(edges, boundary, nxt, prv, n, lscm)
         with self.lock:
             self.patterns[id(p)] = p
             while len(self.patterns) > self.max_patterns:
@@ -122,7 +145,7 @@ class FactorCache:
         return sum(p.n_bytes for p in self.patterns.values())
 
     def acquire(
-        self, p: Pattern, backend: str, wb: np.ndarray, pb: np.ndarray, map_: Mapper
+        self, p: KeptPattern, backend: str, wb: np.ndarray, pb: np.ndarray, map_: Mapper
     ) -> list[Entry]:
         """The factorizations of the frames `k` with weights `wb[k]` and pins `pb[k]` (made
         where missing, through `map_`), marked in use: give them back with `release`."""
@@ -188,7 +211,7 @@ class FactorCache:
             self._trim(p)
         return out
 
-    def _recycled(self, p: Pattern, backend: str, keep: int, pending: int) -> Factor | None:
+    def _recycled(self, p: KeptPattern, backend: str, keep: int, pending: int) -> Factor | None:
         """A factorization of `p` to refactor for a new matrix, or None (make a new one)."""
         if not BACKENDS[backend].recyclable:
             return None
@@ -235,7 +258,7 @@ class FactorCache:
             for e in {id(e): e for e in entries}.values():
                 e.users -= 1
 
-    def _trim(self, current: Pattern) -> None:
+    def _trim(self, current: KeptPattern) -> None:
         """Frees factorizations until `max_factors` and `max_bytes` hold: the recyclable spares
         first, then the least recently used factorizations (never those in use or of the latest
         call of their pattern)."""

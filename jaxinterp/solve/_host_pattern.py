@@ -3,22 +3,14 @@
 
 Every frame of one connectivity has the same pattern (pinned rows and columns keep their zero
 entries), so the structure is computed once per pattern: where each term of the matrix lands in
-the CSC arrays, so that a frame's matrix is one `bincount` of its weights. A `Pattern` also holds
-the numeric factorizations of its matrices that a `jaxinterp.solve.HostSolver` keeps (see
-`jaxinterp.solve._factor_cache`).
+the CSC arrays, so that a frame's matrix is one `bincount` of its weights. The factorizations a
+`jaxinterp.solve.HostSolver` keeps for a pattern are the factor cache's (`_factor_cache`).
 """
 
 from __future__ import annotations
 
-import collections
-from typing import TYPE_CHECKING
-
 import numpy as np
 import scipy.sparse
-
-if TYPE_CHECKING:
-    from ._factor_cache import Entry
-    from ._host_backends import Factor
 
 
 def _coo_structure(edges, n, boundary, nxt, prv, lscm: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -73,11 +65,6 @@ class Pattern:
         self.upper_indptr = np.concatenate(
             [[0], np.cumsum(np.bincount(self.cols[upper], minlength=size))]
         )
-        # numeric factorizations of this pattern: content key -> Entry, least recent first
-        self.entries: collections.OrderedDict[bytes, Entry] = collections.OrderedDict()
-        self.free: list[Factor] = []  # recyclable factorizations with stale values
-        self.recent: list[Entry] = []  # the frames of the last call (protected from eviction)
-        self.max_batch = 1
         self.memo: dict[str, object] = {}  # per-backend constants of the pattern
 
     def matches(self, edges, boundary, nxt, prv, n: int, lscm: bool) -> bool:
@@ -110,14 +97,4 @@ class Pattern:
     def upper_matrix(self, data: np.ndarray) -> scipy.sparse.csc_matrix:
         return scipy.sparse.csc_matrix(
             (data[self.upper], self.upper_indices, self.upper_indptr), shape=(self.size,) * 2
-        )
-
-    @property
-    def n_entries(self) -> int:
-        return len(self.entries) + len(self.free)
-
-    @property
-    def n_bytes(self) -> int:
-        return sum(e.factor.n_bytes for e in self.entries.values()) + sum(
-            f.n_bytes for f in self.free
         )
