@@ -1,6 +1,6 @@
-"""The goals of the issue "Speed and scale", judged on `run.py`'s results (PASS/FAIL).
+"""The goals of the issue "Speed and scale", judged on `run.py`'s results and marked PASS/FAIL
+below its table:
 
-Goals of the issue "Speed and scale", marked PASS/FAIL below the table:
 (a) `arap conv` at 10k faces no slower than the SciPy prefactored pipeline with the same
     stopping rule, and faster than libigl (precompute + solve) with the same iteration count;
 (b) `lscm chol` faster than `igl.lscm`; (c) T = 64 batched >= 2x the throughput of the loop;

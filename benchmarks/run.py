@@ -42,14 +42,7 @@ over the resident set at the start of the case (memory already held by the alloc
 reused, so `+MiB` is a lower bound of what the case needs from scratch). Where the mark cannot be
 reset, `getrusage` is used and `+MiB` is the growth of the process maximum (marked `~`).
 
-Goals of the issue "Speed and scale", marked PASS/FAIL below the table:
-(a) `arap conv` at 10k faces no slower than the SciPy prefactored pipeline with the same
-    stopping rule, and faster than libigl (precompute + solve) with the same iteration count;
-(b) `lscm chol` faster than `igl.lscm`; (c) T = 64 batched >= 2x the throughput of the loop;
-(d) the blending kernel within 2x of the best NumPy kernel; (e) one gradient through log + LG-ARAP
-at most 3x its forward time; (f) 100k faces end to end (lscm, arap, bff frames) completed with a
-peak RSS within `--memory-budget-gib` (default: half of the physical memory, the machine being
-shared).
+The goals marked PASS/FAIL below the table are those of `_goals.py` (its docstring lists them).
 """
 
 from __future__ import annotations

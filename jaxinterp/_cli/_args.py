@@ -34,21 +34,20 @@ def _frame_count(text: str) -> int:
     return n
 
 
-def _positive_float(text: str) -> float:
+def _float(text: str, accept, requirement: str) -> float:
+    """`text` as a float that `accept`s, else an argparse error saying it `must be ...`."""
     try:
         x = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(x) and x > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    if not accept(x):
+        raise argparse.ArgumentTypeError(f"must be {requirement}, got {text}")
     return x
+
+
+def _positive_float(text: str) -> float:
+    return _float(text, lambda x: math.isfinite(x) and x > 0, "a positive number")
 
 
 def _finite_float(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(x):
-        raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
-    return x
+    return _float(text, math.isfinite, "a finite number")
