@@ -124,8 +124,8 @@ def _load_raw(path: pathlib.Path, what: str):
     return _planar(V, path), F
 
 
-def _load_pair(source: pathlib.Path, target: pathlib.Path):
-    """Load and check a source/target pair: `(V0, V1, F_file, F_ccw)`."""
+def _load_same_faces(source: pathlib.Path, target: pathlib.Path):
+    """Load a source and a target, refused unless they have the same faces: `(V0, F0, V1)`."""
     import jaxinterp as ji
 
     V0, F0 = _load_raw(source, "source")
@@ -134,6 +134,14 @@ def _load_pair(source: pathlib.Path, target: pathlib.Path):
         ji.check_same_faces(F0, F1, names=(str(source), str(target)))
     except ValueError as err:
         raise InputError(_one_line(err)) from None
+    return V0, F0, V1
+
+
+def _load_pair(source: pathlib.Path, target: pathlib.Path):
+    """Load and check a source/target pair: `(V0, V1, F_file, F_ccw)`."""
+    import jaxinterp as ji
+
+    V0, F0, V1 = _load_same_faces(source, target)
     if V0.shape != V1.shape:
         raise InputError(
             f"{source} and {target} do not share vertices: {V0.shape[0]} and {V1.shape[0]}"

@@ -14,7 +14,15 @@ import sys
 from typing import Any
 
 from . import _run_record
-from ._inputs import InputError, _check_exists, _check_outputs, _jax, _load_raw, _one_line
+from ._inputs import (
+    InputError,
+    _check_exists,
+    _check_outputs,
+    _jax,
+    _load_raw,
+    _load_same_faces,
+    _one_line,
+)
 
 
 def _number(x: Any) -> Any:
@@ -134,12 +142,7 @@ def report(args: argparse.Namespace) -> int:
     _jax()
     import jaxinterp as ji
 
-    V0, F0 = _load_raw(source, "source")
-    V1, F1 = _load_raw(target, "target")
-    try:
-        ji.check_same_faces(F0, F1, names=(str(source), str(target)))
-    except ValueError as err:
-        raise InputError(_one_line(err)) from None
+    V0, F0, V1 = _load_same_faces(source, target)
     try:
         V0, F = ji.validate_mesh(V0, F0, name=str(source))
     except ValueError as err:

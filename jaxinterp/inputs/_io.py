@@ -179,6 +179,16 @@ def _read_obj(path: pathlib.Path) -> tuple[np.ndarray, np.ndarray]:
     return V, F
 
 
+def _next_line(it, path, declared: int, what: str, found: int) -> tuple[int, list[str]]:
+    """The next `(line number, tokens)` of an OFF file that declared `declared` `what`s."""
+    try:
+        return next(it)
+    except StopIteration:
+        raise _error(
+            path, None, f"truncated file: {declared} {what} declared, {found} found"
+        ) from None
+
+
 def _read_off(path: pathlib.Path) -> tuple[np.ndarray, np.ndarray]:
     lines = [
         (lineno, raw.split("#", 1)[0].split())
@@ -211,12 +221,7 @@ def _read_off(path: pathlib.Path) -> tuple[np.ndarray, np.ndarray]:
     vertices = []
     width = 2
     for k in range(n_vertices):
-        try:
-            lineno, tokens = next(it)
-        except StopIteration:
-            raise _error(
-                path, None, f"truncated file: {n_vertices} vertices declared, {k} found"
-            ) from None
+        lineno, tokens = _next_line(it, path, n_vertices, "vertices", k)
         if not 2 <= len(tokens) <= 3:
             raise _error(
                 path, lineno, f"a vertex needs 2 or 3 coordinates (x y [z]), got {len(tokens)}"
@@ -226,12 +231,7 @@ def _read_off(path: pathlib.Path) -> tuple[np.ndarray, np.ndarray]:
         vertices.append(xyz)
     faces = []
     for k in range(n_faces):
-        try:
-            lineno, tokens = next(it)
-        except StopIteration:
-            raise _error(
-                path, None, f"truncated file: {n_faces} faces declared, {k} found"
-            ) from None
+        lineno, tokens = _next_line(it, path, n_faces, "faces", k)
         try:
             ints = [int(t) for t in tokens[:4]]
         except ValueError:
