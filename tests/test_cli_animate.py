@@ -77,6 +77,43 @@ def test_animate_refusals(keys, tmp_path, capsys):
     argv = ["animate", *map(str, paths), "--times", "0,2,1", "--out", str(tmp_path / "o")]
     assert main(argv) == 1
     assert "strictly increasing" in capsys.readouterr().err
-    argv = ["animate", *map(str, paths), "--realize", "baxter", "--out", str(tmp_path / "o")]
-    assert main(argv) == 1
-    assert "--realize must be one of" in capsys.readouterr().err
+
+
+class _PairsOnly(ji.AbstractRealization):
+    """A plug-in realization that reads only a pair (neither soup, edge lengths nor Baxter)."""
+
+    def __call__(self, interp, t):
+        return (1 - t) * interp.V0 + t * interp.V1, {}
+
+
+def test_animate_bspline_refuses_a_realization_of_pairs(keys, tmp_path, capsys):
+    """`--spline bspline` with a plug-in realization that cannot blend poses: one line, exit 1
+    (every built-in one blends poses); the plug-in's name is taken back afterwards."""
+    d, paths = keys
+    _PairsOnly.names = ("pairs-only-plugin",)  # type: ignore[misc]
+    try:
+        argv = ["animate", *map(str, paths), "--realize", "pairs-only-plugin"]
+        assert main([*argv, "--out", str(tmp_path / "o")]) == 1
+    finally:
+        del _PairsOnly.names
+    err = capsys.readouterr().err
+    assert "--realize must be one of" in err and "'baxter'" in err
+    assert "pairs-only-plugin" not in ji.realize.registry()
+
+
+def test_animate_bspline_with_baxter(keys, capsys):
+    """`--spline bspline --realize baxter`: Baxter's several-pose blend; the ends are the first
+    and last keys, the frames those of `Keyframes(..., realize="baxter")`."""
+    d, paths = keys
+    out = d / "baxter"
+    argv = ["animate", *map(str, paths), "--times", "0,0.5,1.5", "--fps", "2", "--spline"]
+    argv += ["bspline", "--realize", "baxter", "--no-figures", "--no-animation"]
+    assert main([*argv, "--no-progress", "--out", str(out)]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["realize"] == "baxter" and len(report["frames"]) == 4
+    X = np.stack([ji.load_mesh_raw(out / f"frame_{i:03d}.obj")[0][:, :2] for i in range(4)])
+    K = [ji.load_mesh_raw(p) for p in paths]
+    np.testing.assert_allclose(X[0], K[0][0][:, :2], atol=1e-9)
+    np.testing.assert_allclose(X[3], K[2][0][:, :2], atol=1e-9)
+    kf = ji.Keyframes([k[0][:, :2] for k in K], [0, 0.5, 1.5], K[0][1], realize="baxter")
+    np.testing.assert_allclose(X, np.asarray(kf(np.array([0, 0.5, 1.0, 1.5]))), atol=1e-9)

@@ -141,6 +141,43 @@ def test_edge_length_realizations_blend_poses(pair, realize):
     np.testing.assert_allclose(B[3], pb.poses[2], rtol=0, atol=1e-9 * meshes.bbox_diagonal(V1))
 
 
+def coil() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A strip `(V, F)` and its pose `C` coiled into a spiral: its faces turn by 0 to 7 rad, so
+    their angles span more than a turn and only Baxter's face-tree unwrapping keeps them
+    continuous (a principal-value rule would wrap some of them)."""
+    V, F = meshes.square_cells(12, 2)
+    V = V / [12, 10]
+    a = 7.0 * V[:, 0]
+    r = 0.4 + 0.12 * a - V[:, 1]
+    return V, np.stack([r * np.cos(a), r * np.sin(a)], axis=1), F
+
+
+def test_baxter_blends_poses():
+    """Baxter for several poses: with the weights (1 - t, t, 0) it is `Interpolator(...,
+    realize="baxter")` to 1e-10 of the mesh size, on a coil whose rotations exceed a turn
+    (where the face tree matters: LSCM's frames differ by 10% there), and at a pose's own
+    weights it gives that pose."""
+    V, C, F = coil()
+    t = np.array([0.0, 0.3, 0.7, 1.0])
+    A = np.asarray(ji.Interpolator(V, C, F, realize="baxter")(t))
+    third = meshes.rotate(V * [1.2, 0.9], 0.4)
+    pb = ji.PoseBlend([V, C, third], F, realize="baxter")
+    w = np.concatenate([np.stack([1 - t, t, 0 * t], axis=1), [[0.0, 0.0, 1.0]]])
+    B = np.asarray(pb(w))  # one batched call: one compilation
+    d = meshes.bbox_diagonal(C)
+    np.testing.assert_allclose(B[:4], A, rtol=0, atol=1e-10 * d)
+    np.testing.assert_allclose(B[4], third, rtol=0, atol=1e-10 * d)
+    np.testing.assert_allclose(B[0], V, rtol=0, atol=1e-10 * d)
+    np.testing.assert_allclose(B[3], C, rtol=0, atol=1e-10 * d)
+    theta = np.asarray(
+        ji.realize._baxter.pose_angles(
+            pb.pose_jacobians(), pb.pose_rotations(), pb.conn.face_parent
+        )
+    )
+    assert np.ptp(theta[1]) > 2 * np.pi  # the coil's face angles really span more than a turn
+    np.testing.assert_allclose(theta[0], 0.0, atol=0)
+
+
 @pytest.fixture(scope="module")
 def three(mesh):
     V, F = mesh
@@ -175,6 +212,14 @@ def test_frames_at_the_poses(three):
         np.testing.assert_allclose(X, P[i], atol=1e-9 * meshes.bbox_diagonal(P[i]))
 
 
+class _OnlyPairs(ji.AbstractRealization):
+    """A plug-in realization that reads the pair's Jacobians (neither a soup nor an edge-length
+    realization): `PoseBlend` has no frame to hand it."""
+
+    def __call__(self, interp, t):
+        return interp.V0 + t * (interp.V1 - interp.V0), {}
+
+
 def test_weight_errors(three):
     P, F, pb = three
     with pytest.raises(ValueError, match="sum to 1"):
@@ -185,8 +230,8 @@ def test_weight_errors(three):
         pb(np.array([np.nan, 0.5, 0.5]))
     with pytest.raises(ValueError, match="reference"):
         ji.PoseBlend(P, F, reference=3)
-    with pytest.raises(ValueError, match="soup or edge-length realization"):
-        ji.PoseBlend(P, F, realize="baxter")
+    with pytest.raises(ValueError, match=r"soup or edge-length .* or Baxter's \('baxter',\)"):
+        ji.PoseBlend(P, F, realize=_OnlyPairs())
     flipped = P.copy()
     flipped[2, :, 0] *= -1
     with pytest.raises(ValueError, match=r"poses\[2\]"):

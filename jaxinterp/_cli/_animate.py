@@ -149,14 +149,14 @@ def animate(args: argparse.Namespace) -> int:
     if len(paths) < 2:
         raise InputError("animate needs at least 2 keyframes")
     if args.spline == "bspline":
+        from ..poses._pose_blend import blends_poses
         from ..realize import registry
 
-        blends = registry().items()
-        ok = tuple(n for n, cls in blends if cls.realizes_soup or cls.blends_edge_lengths)
+        ok = tuple(n for n, cls in registry().items() if blends_poses(cls))
         if args.realize not in ok:
             raise InputError(
                 "--spline bspline blends poses per face or per edge: --realize must be one of"
-                f" {ok} (a soup or edge-length realization), got {args.realize}"
+                f" {ok} (a soup or edge-length realization, or Baxter), got {args.realize}"
             )
     times = _times(args, len(paths))
     n_frames = int(math.floor((times[-1] - times[0]) * args.fps + 1e-9)) + 1
@@ -315,7 +315,7 @@ def add_parser(sub) -> None:
         "--realize",
         choices=realization_names() or None,
         default="arap",
-        help="the realization, by name (bspline: a soup or edge-length one); default arap",
+        help="the realization, by name (bspline: a soup, edge-length or Baxter); default arap",
     )
     a.add_argument("--fps", type=_positive_float, default=10.0, help="frames per second")
     a.add_argument("--force", "-f", action="store_true", help="write into a non-empty folder")

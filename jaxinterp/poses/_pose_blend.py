@@ -4,7 +4,9 @@ The per-face blend and its bounds are those of `jaxinterp.blend._pose_kernel` (s
 docstring: the log-Euclidean metric blend, the angle rule, the linear and sqrt blends for
 comparison). A frame's blended Jacobians make a triangle soup that any soup realization (LSCM,
 ARAP, AEAP) turns into vertices, unchanged (an edge-length realization, BFF or CETM, takes the
-poses' blended edge lengths instead: `_PoseFrame.blended_lengths`); then the global rigid motion,
+poses' blended edge lengths instead: `_PoseFrame.blended_lengths`), and Baxter's method its own
+several-pose form (`jaxinterp.realize._baxter.blend_poses`: the same stretch blends, the angles
+of the rule below unwrapped along a face tree, a Poisson solve); then the global rigid motion,
 the `Centroid` rule of `jaxinterp.realize._align` generalized: the realized shape is translated
 so that its area-weighted centroid is `sum_i w_i c(P_i)`, and turned so that its best-fit
 rotation relative to the reference is `sum_i w_i Theta_i` (`Theta_i` the rotation of pose `i`,
@@ -25,8 +27,9 @@ from ..geometry._face_errors import error_if_faces
 from ..geometry._intrinsic import edge_lengths
 from ..geometry._scale import working_scale
 from ..geometry._soup import soup_triangles
-from ..realize import AbstractRealization, realization, registry
+from ..realize import AbstractRealization, Baxter, realization, registry
 from ..realize._align import _rotate, area_centroid, lumped_areas, rotation_angle
+from ..realize._baxter import blend_poses as baxter_blend_poses
 from ..solve import _memory
 
 #: The weights of a call must sum to 1 to within this (absolute) tolerance.
@@ -59,9 +62,10 @@ class _PoseFrame(eqx.Module):
         return jnp.tensordot(self.w, L, 1)
 
 
-def _blends_poses(cls: type[AbstractRealization]) -> bool:
-    """Whether the realization takes a pose blend: a soup (per-face Jacobians) or edge lengths."""
-    return cls.realizes_soup or cls.blends_edge_lengths
+def blends_poses(cls: type[AbstractRealization]) -> bool:
+    """Whether `PoseBlend` takes the realization class `cls`: a soup realization (per-face
+    Jacobians), an edge-length one, or Baxter's (its several-pose form)."""
+    return cls.realizes_soup or cls.blends_edge_lengths or issubclass(cls, Baxter)
 
 
 def _as_poses(poses) -> np.ndarray | Array:
@@ -89,9 +93,24 @@ class PoseBlend(eqx.Module):
       `"aeap"`), which realizes the soup of the blended Jacobians, or an edge-length one
       (`blends_edge_lengths`: `"bff"`, `"cetm"`), which realizes the pose blend of the edge
       lengths (`exp(sum_i w_i log l_i)` for `"log"`, `(sum_i w_i l_i^2)^(1/2)` for `"linear"`,
-      `sum_i w_i l_i` for `"sqrt"`: Alg. 3 for several poses); by its name in
-      `jaxinterp.realize.registry()` or as the realization object with its options.
+      `sum_i w_i l_i` for `"sqrt"`: Alg. 3 for several poses), or `"baxter"` (below); by its
+      name in `jaxinterp.realize.registry()` or as the realization object with its options.
     - `check_memory`: as for `jaxinterp.Interpolator`.
+
+    **Baxter** (`realize="baxter"`: Baxter et al. 2008 for several poses, a deformation-gradient
+    blend as in MeshIK): per face `J_w = R(sum_i w_i theta_i) S_w`, `J_i = R(theta_i) S_i` the
+    polar decompositions, with the stretch blend of `blend` (`"sqrt"`, Baxter's own:
+    `S_w = sum_i w_i S_i`; `"log"`: `exp(sum_i w_i log S_i)`; `"linear"`:
+    `(sum_i w_i S_i^2)^(1/2)`), the angles of the rule above at the root of a face tree and
+    unwrapped along the tree from there (Baxter's rotation fix: neighbouring faces never differ
+    by more than `pi`), realized by the area-weighted Poisson solve on the reference and placed
+    by the same rigid motion. With two poses and `w = (1 - t, t)` it is
+    `Interpolator(P_r, P_1, blend=blend, realize="baxter")(t)`. Bounds: with `"log"` the blended
+    Jacobians keep both bounds of log blending (their stretch is the log blend's); with `"sqrt"`
+    (Baxter's linear stretch blend) and `"linear"` there is no log bound: the area only grows
+    (`log det` is concave, `log D_w >= sum_i w_i log D_i`) and `log K_w` may exceed
+    `sum_i w_i log K_i`. The Poisson frame fits the blended Jacobians in least squares, so its
+    own distortion meets a bound only approximately (as every realization's).
 
     Calling `pb(w)` with weights `(P,)` gives the frame `(V, 2)`; with `(B, P)` the `B` frames
     `(B, V, 2)` in one `vmap`-ed computation; `pb.solve(w)` also returns the solver statistics.
@@ -121,13 +140,15 @@ class PoseBlend(eqx.Module):
     ):
         self.blend = check_blend(blend)
         self.realization = realization(realize)
-        if not _blends_poses(type(self.realization)):
-            names = tuple(name for name, cls in registry().items() if _blends_poses(cls))
+        if not blends_poses(type(self.realization)):
+            classes = registry().items()
+            names = tuple(n for n, cls in classes if cls.realizes_soup or cls.blends_edge_lengths)
+            baxter = tuple(n for n, cls in classes if issubclass(cls, Baxter))
             raise ValueError(
                 f"realize must be a soup or edge-length realization (one of {names}, or a"
-                " realization whose class has realizes_soup or blends_edge_lengths), got"
-                f" {type(self.realization).__name__}: pose blending gives one Jacobian per face"
-                " or one length per edge"
+                " realization whose class has realizes_soup or blends_edge_lengths) or Baxter's"
+                f" {baxter}, got {type(self.realization).__name__}: pose blending gives one"
+                " Jacobian per face or one length per edge"
             )
         self.check_memory = bool(check_memory)
         P = _as_poses(poses)
@@ -273,9 +294,12 @@ def _frame(pb: PoseBlend, w: Array):
             " metric is not positive definite on {many} of the {n_faces} faces, the first being"
             " face {first}",
         )
-    Jw = blend_pose_jacobians(J, w, pose_angles(J, Theta), pb.blend)
-    view = _PoseFrame(V0=ref, conn=pb.conn, Jw=Jw, poses=poses, w=w, blend=pb.blend)
-    X, stats = pb.realization(view, jnp.zeros((), dtype=ref.dtype))
+    if isinstance(pb.realization, Baxter):
+        X, stats = baxter_blend_poses(pb.realization, pb.conn, ref, J, w, Theta, pb.blend)
+    else:
+        Jw = blend_pose_jacobians(J, w, pose_angles(J, Theta), pb.blend)
+        view = _PoseFrame(V0=ref, conn=pb.conn, Jw=Jw, poses=poses, w=w, blend=pb.blend)
+        X, stats = pb.realization(view, jnp.zeros((), dtype=ref.dtype))
     centroids = jax.vmap(area_centroid, in_axes=(0, None))(poses, F)
     c = jnp.tensordot(w, centroids, 1)
     phi = rotation_angle(X, ref, F, lumped_areas(ref, F))

@@ -17,10 +17,12 @@ interpolator's alignment rule.
 from typing import ClassVar
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
 from ..blend._blend import Blend, blend_jacobians
+from ..blend._pose_kernel import blend_pose_jacobians
 from ..geometry._laplacian import cotangents, edge_laplacian, poisson_rhs, poisson_solve
 from ..solve._linear_solve import LinearSolver, default_solver
 from ..solve._memory import MODELS, MemoryModel
@@ -91,3 +93,51 @@ class Baxter(AbstractRealization):
         b = poisson_rhs(Jt, P0, cot, conn.F, conn.n_vertices)
         X, stats = poisson_solve(L, b, conn.pins[0], interp.V0, self.solver)
         return X, {"cg_steps": stats.steps, "converged": stats.converged}
+
+
+def pose_angles(
+    J: Float[Array, "P F 2 2"], Theta: Float[Array, " P"], parent: Int[Array, " F"]
+) -> Float[Array, "P F"]:
+    r"""Baxter's rotation fix for several poses: the angles `theta_if` `(P, F)` of `J_if`.
+
+    Each pose's angles start from the pose blend's rule (`jaxinterp.blend._pose_kernel`),
+    `Theta_i + wrap(arg a_if - Theta_i)`, `Theta_i` `(P,)` the poses' global angles, and are then
+    unwrapped along the face tree (`consistent_angles`): the root face keeps the pose blend's
+    angle, every other face its parent's plus the principal difference. `consistent_angles`
+    reads the roots' angles and only principal differences elsewhere, so the pose blend's rule
+    fixes the multiple of `2 pi` of each pose's field, and rotations beyond `pi` between faces
+    do not wrap. The reference pose (`J = I`, `Theta = 0`) gets zero angles.
+    """
+    raw = jnp.arctan2(J[..., 1, 0] - J[..., 0, 1], J[..., 0, 0] + J[..., 1, 1])
+    start = Theta[:, None] + _wrap(raw - Theta[:, None])
+    return jax.vmap(consistent_angles, in_axes=(0, None))(start, parent)
+
+
+def blend_poses(
+    baxter: Baxter,
+    conn,
+    V0: Float[Array, "V 2"],
+    J: Float[Array, "P F 2 2"],
+    w: Float[Array, " P"],
+    Theta: Float[Array, " P"],
+    blend: Blend,
+) -> tuple[Float[Array, "V 2"], dict[str, Array]]:
+    r"""Baxter's method for several poses: `(X, stats)` of the weights `w` `(P,)`.
+
+    `J` `(P, F, 2, 2)` are the poses' Jacobians relative to the reference `V0` (`J = I` for the
+    reference), `J_i = R(theta_i) S_i` per face with the angles of `pose_angles`. The blended
+    Jacobian is `J_w = R(sum_i w_i theta_i) S_w`, `S_w` the stretch blend of
+    `jaxinterp.blend._pose_kernel.blend_pose_jacobians` (`"sqrt"`: `sum_i w_i S_i`, Baxter's
+    linear blend; `"log"`: `exp(sum_i w_i log S_i)`; `"linear"`: `(sum_i w_i S_i^2)^(1/2)`),
+    which with two poses and `w = (1 - t, t)` is `polar_blend`'s `R(t theta) blend(S, t)`. `X`
+    is the Poisson realization on `V0`, as in `Baxter.__call__`, before the rigid motion.
+    """
+    theta = pose_angles(J, Theta, conn.face_parent)
+    Jw = blend_pose_jacobians(J, w, theta, blend)
+    P0 = V0[conn.F]
+    P0 = P0 - P0[:, :1]
+    cot = cotangents(P0)
+    L = edge_laplacian(cot, conn.face_edges, conn.edges, conn.n_vertices)
+    b = poisson_rhs(Jw, P0, cot, conn.F, conn.n_vertices)
+    X, stats = poisson_solve(L, b, conn.pins[0], V0, baxter.solver)
+    return X, {"cg_steps": stats.steps, "converged": stats.converged}
