@@ -105,6 +105,25 @@ def test_bspline_frames_c2_across_knots(bspline):
     np.testing.assert_allclose(X[-1], P[-1], atol=1e-9)
 
 
+def test_bspline_with_baxter(mesh):
+    """`spline="bspline"` with Baxter's several-pose blend: over 4 keys a single cubic Bezier
+    segment, so the weights are the Bernstein polynomials of `s = (t - t0) / (t3 - t0)`; the
+    frames are `PoseBlend(..., realize="baxter")`'s at those weights and the ends the keys."""
+    V, F = mesh
+    P = _poses(V, F, 4)
+    times = np.array([0.0, 0.4, 1.1, 2.0])
+    kf = ji.Keyframes(P, times, F, realize="baxter")
+    t = np.array([0.0, 0.7, 2.0])
+    s = (t - times[0]) / (times[-1] - times[0])
+    bernstein = np.stack([(1 - s) ** 3, 3 * s * (1 - s) ** 2, 3 * s**2 * (1 - s), s**3], axis=1)
+    X = np.asarray(kf(t))
+    ref = np.asarray(ji.PoseBlend(P, F, realize="baxter")(bernstein))  # the same program
+    assert np.max(np.abs(ref[1] - ref[0])) > 0.1  # the frames depend on the weights
+    np.testing.assert_allclose(X, ref, atol=1e-12)
+    np.testing.assert_allclose(X[0], P[0], atol=1e-9)
+    np.testing.assert_allclose(X[-1], P[-1], atol=1e-9)
+
+
 def test_chordal_knots(mesh):
     """`knots="chordal"`: de Boor's averaging of the cumulated area-weighted RMS distances
     between consecutive poses, mapped onto the key times' range (a NumPy reference)."""

@@ -14,28 +14,29 @@ simplex: log blending is defined for every `w`, and `lambda > 0` keeps them near
 
 The Jacobian of the residual is taken in forward mode through the frame, whose realizations
 differentiate their solves implicitly (LSCM's linear solve, Local/Global's stationary point), so
-no solver iteration is unrolled. Inside the least-squares loop the realization's linear solves
-are conjugate gradients (`jaxinterp.CG(rtol=cg_rtol, throw=False)`, in place of the host
-factorization `jaxinterp.Cholesky` or a CG that raises) and Local/Global does not raise either:
-optimistix's loop also evaluates the frame on placeholder all-zero inputs (observed: a host
-factorization handed an all-zero matrix, a CG that cannot converge on it), where a raising solve
-would abort the whole solve. The outcome is reported by the result's status and handle errors.
+no solver iteration is unrolled, and on the realization's own linear solver (`jaxinterp.Cholesky`
+on the CPU by default). The residual carries its own derivative rule: its value and Jacobian
+matrix are computed together and a tangent is that matrix times it. optimistix fills its initial
+state with zeros, the Jacobian operator included, and applies that placeholder once; a plain
+linearization of the frame would keep the frame's matrices and intermediates in that operator,
+and with them zeroed Local/Global's implicit derivative hands the host solve an all-zero matrix
+and a non-finite right-hand side, which the solve reports as a failure. A zeroed Jacobian matrix
+only gives a zero product. The outcome is reported by the result's status and handle errors; a
+frame that fails at a trial step raises as it does outside `pose_ik` (pass the realization with
+`throw=False` to keep going).
 
 The frame's own rigid motion (the `Centroid` rule generalized) comes first; `(alpha, tau)` is
 the extra one the user's drag asks for (`rigid=False` drops it).
 """
 
-import dataclasses
-
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 from jaxtyping import Array, ArrayLike, Float, Int
 
 from ..realize._align import _rotate, area_centroid
-from ..realize._local_global import LocalGlobal
-from ..solve._linear_solve import CG
 from ._pose_blend import PoseBlend, _frames
 
 SOLVERS = ("gauss-newton", "levenberg-marquardt")
@@ -59,15 +60,6 @@ class PoseIK(eqx.Module):
     result: optx.RESULTS
 
 
-def _quiet(realization, cg_rtol: float):
-    """`realization` with `CG(rtol=cg_rtol, throw=False)` solves and, for Local/Global,
-    `throw=False` (see the module docstring)."""
-    changes: dict = {"solver": CG(rtol=cg_rtol, throw=False)}
-    if isinstance(realization, LocalGlobal):
-        changes["throw"] = False
-    return dataclasses.replace(realization, **changes)
-
-
 def _weights_of(u: Array) -> Array:
     return jnp.concatenate([1 - jnp.sum(u, keepdims=True), u])
 
@@ -80,11 +72,40 @@ def _placed(pb: PoseBlend, y: dict, w: Array, rigid: bool) -> Array:
     return _rotate(X - c, y["alpha"]) + c + y["tau"]
 
 
-def _residual(y: dict, args) -> Array:
+def _raw_residual(y: dict, args) -> Array:
     pb, handles, targets, lam, w_reg, rigid = args
     w = _weights_of(y["u"])
     r = (_placed(pb, y, w, rigid)[handles] - targets).reshape(-1)
     return jnp.concatenate([r, jnp.sqrt(lam) * (w - w_reg)])
+
+
+def _with_jacobian(y: dict, args) -> tuple[Array, dict]:
+    """The residual and its Jacobian (a pytree like `y`), in forward mode through the frame."""
+    J, r = jax.jacfwd(lambda y: (lambda r: (r, r))(_raw_residual(y, args)), has_aux=True)(y)
+    return r, J
+
+
+@eqx.filter_custom_jvp
+def _residual(y: dict, args) -> Array:
+    """The residual; its derivative rule multiplies by the Jacobian computed with the value
+    (module docstring)."""
+    return _with_jacobian(y, args)[0]
+
+
+@_residual.def_jvp
+def _residual_jvp(primals, tangents):
+    y, args = primals
+    dy = tangents[0]
+    r, J = _with_jacobian(y, args)
+    if dy is None:
+        return r, None
+    terms = jax.tree.map(
+        lambda Jk, dk: Jk.reshape(r.shape[0], -1) @ dk.reshape(-1) if dk is not None else 0.0,
+        J,
+        dy,
+        is_leaf=lambda x: x is None,
+    )
+    return r, sum(jax.tree.leaves(terms))
 
 
 @eqx.filter_jit
@@ -113,7 +134,6 @@ def pose_ik(
     rtol: float = 1e-10,
     atol: float = 1e-12,
     max_steps: int = 100,
-    cg_rtol: float = 1e-12,
 ) -> PoseIK:
     r"""The weights (and extra rigid motion) whose frame of `blend` puts `handles` on `targets`.
 
@@ -129,8 +149,6 @@ def pose_ik(
     - `solver`: `"gauss-newton"`, `"levenberg-marquardt"` (default) or an optimistix
       least-squares solver; `rtol`, `atol`, `max_steps`: its options. Gauss-Newton takes
       the full step: start it near the answer, or use `regularization > 0`.
-    - `cg_rtol`: the tolerance of the realization's CG solves inside the solve (see the
-      module docstring).
 
     **Returns:** a `PoseIK`. A solve that does not converge within `max_steps` is reported in
     its `result` (not raised); the `handle_error` says how near the handles came.
@@ -163,7 +181,6 @@ def pose_ik(
             raise ValueError(f"solver must be one of {SOLVERS} or an optimistix solver")
         cls = optx.GaussNewton if solver == "gauss-newton" else optx.LevenbergMarquardt
         solver = cls(rtol=rtol, atol=atol)
-    blend = eqx.tree_at(lambda b: b.realization, blend, _quiet(blend.realization, cg_rtol))
     zero = jnp.zeros((), dtype=float)
     y0 = {"u": jnp.asarray(w0[1:]), "alpha": zero, "tau": jnp.zeros(2)}
     return _solve(
