@@ -89,7 +89,7 @@ def _with_jacobian(y: dict, args) -> tuple[Array, dict]:
 def _residual(y: dict, args) -> Array:
     """The residual; its derivative rule multiplies by the Jacobian computed with the value
     (module docstring)."""
-    return _with_jacobian(y, args)[0]
+    return _raw_residual(y, args)
 
 
 @_residual.def_jvp

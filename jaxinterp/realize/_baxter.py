@@ -12,6 +12,9 @@ rotation fix): along a spanning tree of the faces, each angle is its parent's pl
 difference, so rotations beyond pi do not wrap. The frame is the area-weighted least-squares
 (Poisson) realization `min sum_f A_f |grad x - J_f(t)|^2` on the source mesh, placed by the
 interpolator's alignment rule.
+
+For several poses (`jaxinterp.PoseBlend`): `pose_angles` and `blend_poses`, the same polar
+blend with the weights `w` in place of `(1 - t, t)`.
 """
 
 from typing import ClassVar
