@@ -87,8 +87,8 @@ def _with_jacobian(y: dict, args) -> tuple[Array, dict]:
 
 @eqx.filter_custom_jvp
 def _residual(y: dict, args) -> Array:
-    """The residual; its derivative rule multiplies by the Jacobian computed with the value
-    (module docstring)."""
+    """The residual; its derivative rule computes the value with the Jacobian matrix and
+    multiplies the tangent by that matrix (module docstring)."""
     return _raw_residual(y, args)
 
 
@@ -105,7 +105,7 @@ def _residual_jvp(primals, tangents):
         dy,
         is_leaf=lambda x: x is None,
     )
-    return r, sum(jax.tree.leaves(terms))
+    return r, sum(jax.tree.leaves(terms), jnp.zeros_like(r))
 
 
 @eqx.filter_jit
