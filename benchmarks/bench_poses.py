@@ -28,6 +28,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
+import optimistix as optx  # noqa: E402
 
 try:
     import jaxinterp as ji
@@ -145,7 +146,7 @@ def ik(P, F, realize: str) -> dict:
             "max_handle_error_over_diagonal": float(np.max(r.handle_error)) / diag,
             "weights": np.asarray(r.weights).tolist(),
             "max_weight_error": float(np.abs(np.asarray(r.weights) - w_true).max()),
-            "converged": bool(r.result == ji._pose_ik.optx.RESULTS.successful),
+            "converged": bool(r.result == optx.RESULTS.successful),
         }
     return out
 
