@@ -1,7 +1,8 @@
 """Forward vs gradient along an optimization trajectory (LG-ARAP's implicit derivative).
 
-    .venv/bin/python benchmarks/bench_trajectory.py [--pair horse] [--steps 20] [--lr 5e-4]
-        [--t 0.5] [--json out.json]
+    .venv/bin/python benchmarks/bench_trajectory.py [--pair horse] [--steps 12] [--lr 5e-4]
+        [--t 0.5] [--repeats 3] [--json out.json]
+    .venv/bin/python benchmarks/bench_trajectory.py --compare ROOT_BEFORE ROOT_AFTER [--rounds 1]
 
 The target pose of a coarse real pair (`shared/data/pairs/coarse/NAME_{rest,deformed}.obj`, ~1.5k
 faces) is optimized with Adam (hand-written: `lr`, betas 0.9 / 0.999) so that the frame at `t`
@@ -12,22 +13,33 @@ bounding-box diagonal. The iterates move the target away from the pair it starte
 forward Local/Global iteration and the adjoint CG both have other work at every iterate.
 
 At every iterate `k` the jitted loss (forward: the frame and its statistics) and the jitted
-`jax.value_and_grad` of the loss (forward + adjoint) are timed once each, the host factor caches
+`jax.value_and_grad` of the loss (forward + adjoint) are timed `repeats` times each, in turn, and
+their medians taken (wall and process CPU time apart), the host factor caches
 (every live `jaxinterp.solve.HostSolver`) cleared before each call so the gradient does not reuse
 the forward's factorization; the gradient's value drives Adam. Printed per iterate: the forward's
 Local/Global iteration count, its time, the gradient's time and their ratio (gradient /
 forward, the goal being at most 2), the same ratio of process CPU time (less sensitive to other
 processes on a shared machine), and the frame's `adjoint_rtol` statistic where the library has
 it; at the end the median and the largest ratios. Compile times (the first call of each) are
-reported apart.
+reported apart. The run stops early, saying so, at an iterate whose frame fails (Adam's steps
+can flip a target face: past 11 steps at `lr = 5e-4` on the horse).
+
+`--compare ROOT ...` runs the same trajectory once per package root (a checkout whose
+`jaxinterp/` is imported, e.g. the main branch and a work tree), each in its own process with
+`PYTHONPATH=ROOT`, `rounds` times in turn, and prints per iterate the median ratios of each root
+over its rounds side by side (before/after in one run on the same machine).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import pathlib
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 
 import jax
@@ -64,7 +76,20 @@ def timed(fn, *args) -> tuple[float, float, object]:
     return time.perf_counter() - start, time.process_time() - cpu, out
 
 
-def run(name: str, steps: int, lr: float, t: float) -> dict:
+def timed_pair(forward, gradient, x, repeats: int):
+    """Median `(wall, CPU)` seconds of `forward(x)` and of `gradient(x)` over `repeats` calls of
+    each in turn, and the last results."""
+    runs: dict[str, list] = {"fw": [], "fc": [], "gw": [], "gc": []}
+    for _ in range(repeats):
+        t_fwd, c_fwd, fwd_out = timed(forward, x)
+        t_grad, c_grad, grad_out = timed(gradient, x)
+        for key, value in zip(runs, (t_fwd, c_fwd, t_grad, c_grad), strict=True):
+            runs[key].append(value)
+    med = {key: statistics.median(values) for key, values in runs.items()}
+    return med, fwd_out, grad_out
+
+
+def run(name: str, steps: int, lr: float, t: float, repeats: int = 3) -> dict:
     V0, V1, F = load_pair(name)
     diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
     c = V1.mean(0)
@@ -83,9 +108,15 @@ def run(name: str, steps: int, lr: float, t: float) -> dict:
     m = jnp.zeros_like(delta)
     v = jnp.zeros_like(delta)
     rows = []
+    stopped = None
     for k in range(steps):
-        t_fwd, c_fwd, (value, stats) = timed(forward, delta)
-        t_grad, c_grad, (_, g) = timed(gradient, delta)
+        try:
+            med, (value, stats), (_, g) = timed_pair(forward, gradient, delta, repeats)
+        except Exception as error:  # a flipped target face ends the trajectory
+            stopped = f"step {k}: {type(error).__name__}: {str(error).splitlines()[0][:200]}"
+            print(f"stopped at {stopped}", flush=True)
+            break
+        t_fwd, c_fwd, t_grad, c_grad = med["fw"], med["fc"], med["gw"], med["gc"]
         rows.append(
             {
                 "step": k,
@@ -116,6 +147,9 @@ def run(name: str, steps: int, lr: float, t: float) -> dict:
         "faces": int(F.shape[0]),
         "t": t,
         "lr": lr,
+        "repeats": repeats,
+        "steps_run": len(rows),
+        "stopped": stopped,
         "compile_forward_s": compile_fwd,
         "compile_gradient_s": compile_grad,
         "median_ratio": statistics.median(ratios),
@@ -132,18 +166,67 @@ def run(name: str, steps: int, lr: float, t: float) -> dict:
     return {"rows": rows, "summary": summary}
 
 
+def compare(roots: list[str], rounds: int, passed: list[str]) -> dict:
+    """Runs this benchmark once per root and round (`PYTHONPATH=root`, a process each, roots in
+    turn) and prints the per-iterate median ratios of every root side by side."""
+    results: dict[str, list[dict]] = {root: [] for root in roots}
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(rounds):
+            for i, root in enumerate(roots):
+                out = pathlib.Path(tmp) / f"{i}_{r}.json"
+                env = {**os.environ, "PYTHONPATH": str(pathlib.Path(root).resolve())}
+                cmd = [sys.executable, __file__, *passed, "--json", str(out)]
+                print(f"round {r}: {root}", flush=True)
+                subprocess.run(cmd, env=env, check=True)
+                results[root].append(json.loads(out.read_text()))
+    n = min(len(run["rows"]) for runs in results.values() for run in runs)
+    rows = []
+    for k in range(n):
+        row: dict = {"step": k}
+        for i, root in enumerate(roots):
+            runs = [run["rows"][k] for run in results[root]]
+            row[f"iters_{i}"] = runs[0]["iters"]
+            for key in ("ratio", "cpu_ratio"):
+                row[f"{key}_{i}"] = statistics.median(x[key] for x in runs)
+        rows.append(row)
+    print({i: root for i, root in enumerate(roots)})
+    columns = ["step"] + [
+        f"{c}_{i}" for i in range(len(roots)) for c in ("iters", "ratio", "cpu_ratio")
+    ]
+    print_table(rows, columns)
+    summary = {
+        root: {
+            "max_ratio": max(row[f"ratio_{i}"] for row in rows),
+            "median_ratio": statistics.median(row[f"ratio_{i}"] for row in rows),
+            "max_cpu_ratio": max(row[f"cpu_ratio_{i}"] for row in rows),
+            "median_cpu_ratio": statistics.median(row[f"cpu_ratio_{i}"] for row in rows),
+        }
+        for i, root in enumerate(roots)
+    }
+    print(summary)
+    return {"rows": rows, "summary": summary, "runs": results}
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pair", default="horse")
-    parser.add_argument("--steps", type=int, default=20)
+    parser.add_argument("--steps", type=int, default=12)
     parser.add_argument("--lr", type=float, default=5e-4)
     parser.add_argument("--t", type=float, default=0.5)
+    parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--json", type=pathlib.Path)
+    parser.add_argument("--compare", nargs="+", metavar="ROOT")
+    parser.add_argument("--rounds", type=int, default=1)
     args = parser.parse_args(argv)
     if not DATA.exists():
         print(f"skipped: the real pairs are not at {DATA}")
         return
-    result = run(args.pair, args.steps, args.lr, args.t)
+    if args.compare:
+        passed = ["--pair", args.pair, "--steps", str(args.steps), "--lr", str(args.lr)]
+        passed += ["--t", str(args.t), "--repeats", str(args.repeats)]
+        result = compare(args.compare, args.rounds, passed)
+    else:
+        result = run(args.pair, args.steps, args.lr, args.t, args.repeats)
     if args.json:
         write_json(args.json, {"environment": environment(), **result})
 
