@@ -8,7 +8,9 @@ perturbed target. optimistix evaluates the layer on states it fills with zeros b
 step (a linearization with no metric); the host factorization used to stop there at a zero pivot
 ("Matrix is not positive definite", LevenbergMarquardt and Dogleg at once). Each run must
 converge (optimistix's `RESULTS.successful`) to the goal: `t*` to 1e-6, the pose's residual
-below 1e-6 of its start.
+below 1e-6 of its start. On a real 1.5k-face pair (slow): `BFGS` and `NonlinearCG` recover `t*`,
+and BFGS's first trial step on an unscaled loss, far outside `Interpolator.t_range()`, is the
+range check's clear error.
 """
 
 import functools
@@ -74,3 +76,39 @@ def test_fit_a_pose(name):
     print(f"{name}: residual {r0:.3e} -> {r:.3e} in {int(sol.stats['num_steps'])} steps")
     assert sol.result == optx.RESULTS.successful or r <= 1e-8 * r0
     assert r <= 1e-6 * r0
+
+
+@functools.cache
+def horse():
+    """The coarse horse pair (1.5k faces; skipped without the shared data) and its LSCM
+    interpolator."""
+    V0, V1, F = M.real("horse")
+    return V0, V1, F, ji.Interpolator(V0, V1, F, "log", "lscm")
+
+
+@pytest.mark.slow
+def test_bfgs_first_trial_step_out_of_range_is_a_clear_error():
+    """On the 1.5k-face pair the summed squared error's gradient in `t` is of order 1e4, so
+    BFGS's first trial step (the identity's, `-grad`) lands far outside `t_range()`: the
+    run-time range check names the cause (formerly "the sparse direct solve failed")."""
+    import equinox as eqx
+
+    _, _, _, interp = horse()
+    goal = interp(0.7)
+    loss = lambda t, _: jnp.sum((interp(t) - goal) ** 2)
+    with pytest.raises(eqx.EquinoxRuntimeError, match="t_range"):
+        optx.minimise(loss, MINIMISERS["BFGS"](), jnp.asarray(0.3), max_steps=200, throw=False)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [*MINIMISERS])
+def test_recover_the_time_on_a_real_pair(name):
+    """BFGS and NonlinearCG recover `t* = 0.7` on the 1.5k-face pair from `t = 0.3`, on the mean
+    squared error (a loss whose gradient scale makes the first trial step stay in range)."""
+    _, _, _, interp = horse()
+    goal = interp(0.7)
+    loss = lambda t, _: jnp.mean((interp(t) - goal) ** 2) / jnp.mean(goal**2)
+    sol = optx.minimise(loss, MINIMISERS[name](), jnp.asarray(0.3), max_steps=200, throw=False)
+    print(f"{name}: t = {float(sol.value):.12f} in {int(sol.stats['num_steps'])} steps")
+    assert sol.result == optx.RESULTS.successful
+    assert abs(float(sol.value) - 0.7) < 1e-6
