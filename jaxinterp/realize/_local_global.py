@@ -24,10 +24,8 @@ cotangent form above is that sum), so the ARAP energy is `E(x) = min_T E(x, T)` 
 envelope theorem, its gradient is `2 (Delta_cor x - b(T(x)))`: the Local/Global fixed point is
 a stationary point of Eq. (19), and `I - dG/dx = Delta_cor^-1 H` with `H` the (symmetric)
 Hessian of Eq. (19). `jax.grad` and `jax.jvp` solve `H mu = rhs` by conjugate gradients
-preconditioned with the frame's `Delta_cor` solve and, on two levels, a coarse space of nearly
-piecewise rigid motions (the soft modes of an articulated shape; `jaxinterp.solve._implicit`),
-matrix-free (never a dense `2V x 2V` Jacobian and its LU), instead of a backward pass through
-the iterations.
+preconditioned with the frame's `Delta_cor` solve (`jaxinterp.solve._implicit`), matrix-free
+(never a dense `2V x 2V` Jacobian and its LU), instead of a backward pass through the iterations.
 
 Derivatives (AEAP): none. Eq. (21) vanishes exactly on the area-preserving embeddings
 (`det J_f = 1` on every face), and every one of them is a fixed point (the local step returns
@@ -59,7 +57,7 @@ from ..geometry._laplacian import (
 )
 from ..geometry._soup import triangle_areas
 from ..solve._fixed_point import Anderson, FixedPointIteration, solve_fixed_point
-from ..solve._implicit import StationaryProblem, piecewise_rigid_motions, stationary_point
+from ..solve._implicit import StationaryProblem, stationary_point
 from ..solve._linear_solve import LinearSolver, tight_solver
 from ..solve._memory import MODELS, MemoryModel
 from ..solve._options import check_integer, check_tolerance
@@ -135,12 +133,6 @@ def _refuse_derivatives_jvp(primals, tangents, *, solve):
     raise ValueError(AEAP_NOT_DIFFERENTIABLE)
 
 
-def _coarse_seeds(n_vertices: int) -> int:
-    """The number of parts of the derivative's coarse space (`piecewise_rigid_motions`): 32, or
-    fewer on a mesh under 384 vertices (3 motions a part, at most a quarter of the unknowns)."""
-    return max(1, min(32, n_vertices // 12))
-
-
 def _iterate_implicit(realization: "LocalGlobal", X0: Array, args: "_Args"):
     """`realization._iterate` with the implicit adjoint, as a pytree (`equinox.Partial`), so that
     the realization's arrays (its solver's handle) are arguments, not constants, of the
@@ -177,13 +169,13 @@ class LocalGlobal(AbstractRealization):
       the CPU default, factors `Delta_cor` once per frame; with `jaxinterp.CG` keep its `rtol`
       well below `rtol`: the default off the CPU is `CG(rtol=1e-12)`).
     - `adjoint_rtol`, `adjoint_max_steps`: the conjugate gradients of ARAP's implicit
-      derivative (on the Hessian of Eq. 19, preconditioned with the frame's `Delta_cor` solve
-      and a coarse space: see the module docstring). Each step costs one global-step solve,
-      and their number grows with the square root of the forward iteration's slowness. CG
-      stops at the relative residual `max(adjoint_rtol, 10 eps)`, `eps` the relative
-      stationarity residual the frame reached (`adjoint_tolerance`; the frame's
-      `"adjoint_rtol"` statistic): a derivative is no more accurate than its fixed point.
-      Not reaching it within `adjoint_max_steps` raises (when `throw`).
+      derivative (on the Hessian of Eq. 19, preconditioned with the frame's `Delta_cor` solve:
+      see the module docstring). Each step costs one global-step solve, and their number grows
+      with the square root of the forward iteration's slowness. CG stops at the relative
+      residual `max(adjoint_rtol, 10 eps)`, `eps` the relative stationarity residual the frame
+      reached (`adjoint_tolerance`; the frame's `"adjoint_rtol"` statistic): a derivative is no
+      more accurate than its fixed point. Not reaching it within `adjoint_max_steps` raises
+      (when `throw`).
     - `adjoint`: an `optimistix` adjoint replacing ARAP's default (`None`: the Hessian rule
       above; AEAP takes none, having no derivative: see the module docstring), e.g.
       `optimistix.RecursiveCheckpointAdjoint()` to differentiate ARAP's unrolled iterations
@@ -316,7 +308,6 @@ class LocalGlobal(AbstractRealization):
             free=lambda args: jnp.ones_like(args.ref).at[args.conn.pins[0]].set(0.0),
             null_space=lambda X, args: _rotation_about(X, args.conn.pins[0])[None],
             tolerance=self.adjoint_tolerance,
-            coarse=lambda X, args: piecewise_rigid_motions(X, _coarse_seeds(X.shape[0])),
             rtol=self.adjoint_rtol,
             max_steps=self.adjoint_max_steps,
             throw=self.throw,

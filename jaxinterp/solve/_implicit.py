@@ -23,17 +23,6 @@ theta)`, all differentiable, so its own derivative is the second derivative of `
 
 CG stops at `tolerance(x*, args)` when the problem has one: the relative residual the forward
 reached bounds what the derivative can mean, and CG asked for more stagnates there.
-
-Two levels. `H`'s softest modes (for ARAP on an articulated shape: a limb turning about its
-joint) are nearly rigid motions of parts, which the global step's solve does not see; with a
-coarse space `Z` (`problem.coarse`, e.g. `piecewise_rigid_motions`) CG is preconditioned by the
-balancing preconditioner (Mandel 1993; Tang, Nabben, Vuik and Erlangga 2009, "A-DEF2/BNN")
-
-    P r = Q r + (I - Q H) M (I - H Q) r,        Q = Z (Z^T H Z)^+ Z^T,
-
-`M` the one-level preconditioner: `H` is solved exactly on the span of `Z` and `M` handles the
-rest. It is symmetric positive (semi-)definite, so CG still applies; `H Z` is formed once (one
-batched Hessian product), and `Q H z = Z (Z^T H Z)^+ (H Z)^T z` needs no further product.
 """
 
 from collections.abc import Callable
@@ -43,7 +32,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import jax.tree_util as jtu
-from jaxtyping import Array, Float, PyTree
+from jaxtyping import Array, PyTree
 
 from ._linear_solve import CG, pcg
 
@@ -66,8 +55,6 @@ class StationaryProblem(eqx.Module):
     - `tolerance(x, args)`: optional, the relative residual CG stops at, given the forward's
       result (replacing `rtol`): a derivative cannot be more accurate than the stationary point
       it is taken at, and CG asked for more stagnates there until `max_steps`.
-    - `coarse(x, args)`: optional, `(m, *x.shape)`, a coarse space for the two-level
-      preconditioner of the module docstring (not differentiated).
 
     The callables are pytrees where they hold arrays (bound methods of an `equinox.Module`,
     `equinox.Partial`): their arrays are then arguments of the derivative rule, not constants
@@ -81,71 +68,9 @@ class StationaryProblem(eqx.Module):
     free: Callable[[Any], Array]
     null_space: Callable[[Array, Any], Array]
     tolerance: Callable[[Array, Any], Array] | None = None
-    coarse: Callable[[Array, Any], Array] | None = None
     rtol: float = eqx.field(static=True, default=1e-9)
     max_steps: int = eqx.field(static=True, default=5000)
     throw: bool = eqx.field(static=True, default=True)
-
-
-def piecewise_rigid_motions(X: Float[Array, "V 2"], k: int) -> Float[Array, "3k V 2"]:
-    """A coarse space of `3 k` smooth, nearly piecewise rigid motions of the planar points `X`:
-    `k` seeds by farthest-point sampling (from point 0), a soft partition of unity
-    `phi_j = exp(-2 ((d_j - d_min) / h)^2)` normalized over `j` (`d_j` the distance to seed `j`,
-    `d_min` to the nearest seed, `h` the median of `d_min`), and per seed its partition function
-    times the rotation about the seed and the two translations; each column of unit norm. Not
-    differentiated (a preconditioner's basis)."""
-    X = jax.lax.stop_gradient(X)
-    dist = lambda c: jnp.sqrt(jnp.sum((X - c) ** 2, axis=1))
-
-    def add_seed(i, carry):
-        seeds, d = carry
-        s = jnp.argmax(d)
-        return seeds.at[i].set(s), jnp.minimum(d, dist(X[s]))
-
-    seeds = jnp.zeros(k, dtype=jnp.argmax(X[:, 0]).dtype)
-    seeds, _ = jax.lax.fori_loop(1, k, add_seed, (seeds, dist(X[0])))
-    C = X[seeds]  # (k, 2)
-    D = jnp.sqrt(jnp.sum((X[None] - C[:, None]) ** 2, axis=2))  # (k, V)
-    d_min = jnp.min(D, axis=0)
-    h = jnp.median(d_min)
-    h = jnp.where(h > 0, h, 1.0)
-    phi = jnp.exp(-2 * ((D - d_min) / h) ** 2)
-    phi = phi / jnp.sum(phi, axis=0)
-    R = X[None] - C[:, None]  # (k, V, 2)
-    rotation = jnp.stack([-R[..., 1], R[..., 0]], axis=-1)
-    ones, zeros = jnp.ones_like(phi), jnp.zeros_like(phi)
-    Z = jnp.concatenate(
-        [
-            phi[..., None] * rotation,
-            phi[..., None] * jnp.stack([ones, zeros], -1),
-            phi[..., None] * jnp.stack([zeros, ones], -1),
-        ]
-    )
-    norms = jnp.sqrt(jnp.sum(Z**2, axis=(1, 2), keepdims=True))
-    return Z / jnp.where(norms > 0, norms, 1.0)
-
-
-def _two_level(
-    matvec: Callable[[Array], Array], Z: Array, one_level: Callable[[Array], Array]
-) -> Callable[[Array], Array]:
-    """The balancing preconditioner `Q + (I - Q H) M (I - H Q)` of the module docstring, `H` =
-    `matvec`, `M` = `one_level`, `Q = Z (Z^T H Z)^+ Z^T`."""
-    m = Z.shape[0]
-    Zf = Z.reshape(m, -1)
-    HZf = jax.lax.map(matvec, Z).reshape(m, -1)  # a loop: XLA's CPU code for the batch is slower
-    # The pseudo-inverse by eigendecomposition (the coarse space holds rigid motions of the whole
-    # shape, along which `H` vanishes): eigenvalues below 1e-10 of the largest are dropped.
-    lam, U = jnp.linalg.eigh((Zf @ HZf.T + HZf @ Zf.T) / 2)
-    keep = lam > 1e-10 * jnp.max(lam)
-    C_inv = (U * jnp.where(keep, 1 / jnp.where(keep, lam, 1.0), 0.0)) @ U.T
-
-    def precondition(r):
-        a = C_inv @ (Zf @ r.ravel())
-        z = one_level(r - (HZf.T @ a).reshape(r.shape))
-        b = C_inv @ (HZf @ z.ravel())
-        return (Zf.T @ a).reshape(r.shape) + z - (Zf.T @ b).reshape(r.shape)
-
-    return precondition
 
 
 def _materialize(primals: PyTree, tangents: PyTree) -> PyTree:
@@ -193,9 +118,6 @@ def _stationary_point_jvp(primals, tangents, *, problem: StationaryProblem):
     def solve(matvec, rhs):
         options = CG(max_steps=problem.max_steps)
         precondition = lambda r: project(free * problem.precondition(r, args) + (1 - free) * r)
-        if problem.coarse is not None:
-            Z = jax.vmap(lambda z: project(free * z))(problem.coarse(x, args))
-            precondition = _two_level(matvec, jax.lax.stop_gradient(Z), precondition)
         mu, stats = pcg(matvec, project(rhs), jnp.zeros_like(rhs), precondition, options, rtol)
         # At the step cap, only a residual within the tolerance itself counts (`pcg` allows 10x
         # for the drift of its recursive residual, meant for a solve that stopped on its own).
