@@ -419,3 +419,25 @@ def test_a_program_that_outlives_its_solver_still_solves(blob, rng):
     pinned = np.asarray(conn.pins)
     ref[pinned] = 0.0
     np.testing.assert_allclose(x, ref, rtol=0, atol=1e-10 * np.max(np.abs(ref)))
+
+
+@pytest.mark.parametrize("lscm", [True, False], ids=["lscm-2v", "laplacian"])
+def test_a_system_without_pins(blob, lscm, rng, host):
+    # No pins (P = 0, batched or not): a structure-only frame still solves to zero; one with a
+    # metric is refused by name, since its matrix is singular (the Laplacian's constants, LSCM's
+    # similarities), rather than factored into garbage.
+    interp, (L, _) = blob
+    conn = interp.conn
+    a = _args(L, conn, lscm)
+    w = np.asarray(L.weights)
+    for pins, b in [
+        (np.zeros(0, np.int32), rng.standard_normal((conn.n_vertices, 2))),
+        (np.zeros((2, 0), np.int32), rng.standard_normal((2, conn.n_vertices, 2))),
+    ]:
+        args = (a["edges"], np.zeros_like(w), pins, a["boundary"], a["nxt"], a["prv"], b)
+        x = host.solve(*args, n=a["n"], lscm=lscm, backend="qdldl")
+        assert x.shape == b.shape and np.all(x == 0)
+        args = (a["edges"], w, pins, a["boundary"], a["nxt"], a["prv"], b)
+        with pytest.raises(ValueError, match=r"a pinned system needs at least one pin.*\(got pins"):
+            host.solve(*args, n=a["n"], lscm=lscm, backend="qdldl")
+    assert host.stats().factors == 0

@@ -20,6 +20,7 @@ import concurrent.futures
 import dataclasses
 import functools
 import itertools
+import math
 import os
 import threading
 import time
@@ -244,8 +245,11 @@ class HostSolver:
             pins = np.asarray(pins)
             b = np.asarray(b, dtype=np.float64)
             batch = np.broadcast_shapes(weights.shape[:-1], pins.shape[:-1], b.shape[:-2])
-            wb = np.broadcast_to(weights, batch + weights.shape[-1:]).reshape(-1, weights.shape[-1])
-            pb = np.broadcast_to(pins, batch + pins.shape[-1:]).reshape(-1, pins.shape[-1])
+            frames = math.prod(batch)  # not -1: a reshape cannot infer it when P (or E) is 0
+            wb = np.broadcast_to(weights, batch + weights.shape[-1:]).reshape(
+                frames, weights.shape[-1]
+            )
+            pb = np.broadcast_to(pins, batch + pins.shape[-1:]).reshape(frames, pins.shape[-1])
             b = np.broadcast_to(b, batch + b.shape[-2:])
             bb = b.reshape((-1,) + b.shape[-2:])
             out = np.empty(bb.shape)
@@ -261,6 +265,11 @@ class HostSolver:
             out[not_finite] = np.nan
             if live.size == 0:
                 return out.reshape(b.shape)
+            if pb.shape[1] == 0:  # the Laplacian's constants (LSCM's similarities) stay free
+                raise ValueError(
+                    "a pinned system needs at least one pin: without pins its matrix is singular"
+                    f" (got pins of shape {pins.shape})"
+                )
             if live.size < wb.shape[0]:
                 wb, pb, bb = wb[live], pb[live], bb[live]
             backend = resolve_backend(backend)
