@@ -66,7 +66,7 @@ class Programs:
         self._threads = None if threads is None else int(threads)
         self._compiled: dict[Hashable, Callable] = {}
         self._filtered: dict[Callable, Callable] = {}
-        self._pool: concurrent.futures.ThreadPoolExecutor | None = None
+        self._pool: _FrameThreads | None = None
         self._lock = threading.Lock()
         self._join = jax.jit(concatenate, static_argnums=1)
 
@@ -92,21 +92,24 @@ class Programs:
         return self._threads
 
     def clear(self) -> None:
-        """Drops every compiled program and stops the threads."""
+        """Drops every compiled program and stops the threads. Safe while a batch runs in
+        another thread: that batch finishes on the threads it took (they stop when its chunks
+        are done), and the next batch makes new ones."""
         with self._lock:
             self._compiled.clear()
             self._filtered.clear()
             pool, self._pool = self._pool, None
-        self._join = jax.jit(concatenate, static_argnums=1)
-        if pool is not None:
-            pool.shutdown(wait=False)
+            self._join = jax.jit(concatenate, static_argnums=1)
+            if pool is not None:
+                pool.retire()
 
     def _thread_pool(self) -> concurrent.futures.ThreadPoolExecutor:
+        """The threads of an eager batch (`in_chunks`, which submits its chunks to them at
+        once with one `map`), taken for that batch: `clear()` does not stop them under it."""
         with self._lock:
             if self._pool is None:
-                self._pool = concurrent.futures.ThreadPoolExecutor(
-                    max_workers=self.threads, thread_name_prefix="jaxinterp-frames"
-                )
+                self._pool = _FrameThreads(self._lock, self.threads)
+            self._pool.users += 1
             return self._pool
 
     def filtered(self, fn: Callable) -> Callable:
@@ -170,6 +173,33 @@ class Programs:
                         del self._compiled[next(iter(self._compiled))]
                     run = self._compiled[key] = _compile(fn, treedef, dynamic, static)
         return run
+
+
+class _FrameThreads(concurrent.futures.ThreadPoolExecutor):
+    """The threads of `Programs._thread_pool`, counting the batches that took them and have not
+    submitted yet (`users`, under the programs' lock). `retire()` (by `Programs.clear()`) stops
+    them at once when there are none, else the last of those batches does, after its `map` has
+    submitted every chunk (`shutdown(wait=False)` runs the work already submitted): never
+    "cannot schedule new futures after shutdown" for a batch under way."""
+
+    def __init__(self, lock: threading.Lock, threads: int):
+        super().__init__(max_workers=threads, thread_name_prefix="jaxinterp-frames")
+        self.lock, self.users, self.retired = lock, 0, False
+
+    def retire(self) -> None:
+        """Stop when the batches that took the threads have submitted (caller holds `lock`)."""
+        self.retired = True
+        if self.users == 0:
+            self.shutdown(wait=False)
+
+    def map(self, fn, *iterables, timeout=None, chunksize=1):
+        with self.lock:
+            try:
+                return super().map(fn, *iterables, timeout=timeout, chunksize=chunksize)
+            finally:
+                self.users = max(0, self.users - 1)
+                if self.retired and self.users == 0:
+                    self.shutdown(wait=False)
 
 
 def _compile(fn: Callable, treedef, dynamic: tuple[bool, ...], static: tuple) -> Callable:

@@ -101,3 +101,64 @@ def test_a_solver_failure_is_one_readable_message(pair):
     # in it, after JAX's "CpuCallback error" prefix (no code of ours runs in between).
     with pytest.raises(jax.errors.JaxRuntimeError, match="did not converge within max_steps=2"):
         jax.jit(interp)(0.3)
+
+
+def test_clear_while_a_batch_runs_in_another_thread(pair):
+    # `clear()` from the main thread while an eager batch, in another thread, has taken the
+    # frame threads but not yet submitted its chunks (held there by the hook below: the one
+    # moment this can be reached deterministically): the batch finishes, on the threads it
+    # took, which then stop; the next batch gets new threads. (A cheap frame function: the
+    # programs compile and run any `fn(interp, t)`.)
+    import threading
+    import time
+
+    V0, V1, F = pair
+    taken, cleared = threading.Event(), threading.Event()
+
+    class Held(ji.Programs):
+        def _thread_pool(self):
+            pool = super()._thread_pool()
+            if not cleared.is_set():
+                taken.set()
+                cleared.wait(60)
+            return pool
+
+    def scaled(interp, t):
+        return interp.V0[None] * t[:, None, None]
+
+    programs = Held(threads=2, chunk_faces=1)  # 4 frames of 32 faces: 4 chunks, 2 threads
+    interp = ji.Interpolator(V0, V1, F, programs=programs)
+    ts = np.linspace(0.2, 0.8, 4)
+    expected = V0[None] * ts[:, None, None]
+    before = set(threading.enumerate())
+    result: dict = {}
+
+    def batch():
+        try:
+            result["X"] = np.asarray(programs(scaled, interp, ts))
+        except Exception as err:  # noqa: BLE001 -- reported below
+            result["error"] = err
+
+    worker = threading.Thread(target=batch)
+    worker.start()
+    assert taken.wait(60)
+    programs.clear()
+    cleared.set()
+    worker.join(60)
+    assert "error" not in result, result.get("error")
+    np.testing.assert_allclose(result["X"], expected, rtol=1e-15)
+
+    def frame_threads():
+        return [
+            t for t in threading.enumerate() if t not in before and "jaxinterp-frames" in t.name
+        ]
+
+    deadline = time.monotonic() + 10
+    while frame_threads() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not frame_threads()  # the retired threads stopped once the batch was done
+    assert len(programs) == 0
+    np.testing.assert_allclose(np.asarray(programs(scaled, interp, ts)), expected, rtol=1e-15)
+    assert frame_threads()  # new threads for the next batch
+    programs.clear()
+    worker.join()
