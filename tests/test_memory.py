@@ -231,6 +231,11 @@ def test_cli_refuses_a_mesh_too_large_for_the_memory(tmp_path):
         f" frames, 8 per call) needs about {needed / 1e9:.3g} GB of memory, more than the 0.0105"
         " GB available (JAXINTERP_MEMORY_LIMIT=10M)"
     )
+    # what to do about it, in options of the command line (which cannot set a solver's cache)
+    assert "cache_size" not in lines[0] and "check_memory" not in lines[0]
+    assert "fewer frames per call (--batch 4, or --batch 1), fewer frames" in lines[0]
+    cheapest = min(MODELS, key=lambda m: estimate_memory(len(V0), len(F), m, 16, batch=8))
+    assert f"(--realize {cheapest}: about" in lines[0] and "JAXINTERP_MEMORY_LIMIT=off" in lines[0]
     assert not (tmp_path / "o").exists()  # refused before anything was written
     # the check can be turned off; then the run completes as usual
     env[ENV_LIMIT] = "off"

@@ -39,10 +39,28 @@ from ._resume import _check_resumable, _run_identity, _start_run
 #: dict, then JSON text), the frame's name and statistics.
 CLI_FRAME_BYTES = 2500
 
-_CLI_ADVICE = (
-    "compute fewer frames (--frames, or several runs), fewer per call (a smaller --batch), or"
-    " use a coarser mesh"
-)
+
+def _cli_advice(n_vertices: int, n_faces: int, realize: str, T: int, batch: int, extra: int) -> str:
+    """What a refused run can change on the command line (it has no solver options): fewer
+    frames per call, fewer frames, a coarser mesh, or the realization the model deems cheapest
+    for this run (`extra`: the command line's own bytes), where that is not `realize`."""
+    from ..solve._memory import MODELS, estimate_memory
+
+    ways = []
+    if batch > 1:
+        ways.append(f"fewer frames per call (--batch {batch // 2}, or --batch 1)")
+    if T > 1:
+        ways.append("fewer frames (a smaller --frames, or several runs)")
+    ways.append("a coarser mesh")
+    if realize in MODELS:
+        need = {m: estimate_memory(n_vertices, n_faces, m, T, batch=batch) + extra for m in MODELS}
+        cheapest = min(need, key=need.__getitem__)
+        if need[cheapest] < need[realize]:
+            ways.append(
+                f"a realization that needs less memory (--realize {cheapest}: about"
+                f" {need[cheapest] / 1e9:.3g} GB)"
+            )
+    return "use " + ", ".join(ways[:-1]) + " or " + ways[-1]
 
 
 def _check_run_memory(n_vertices: int, n_faces: int, realize: str, T: int, batch: int):
@@ -56,11 +74,12 @@ def _check_run_memory(n_vertices: int, n_faces: int, realize: str, T: int, batch
     from ..solve._memory import check_interpolation_memory
 
     extra = T * (CLI_FRAME_BYTES + 4 * 16 * n_vertices + 17 * n_faces)
+    batch = max(1, min(batch, T))
     try:
+        advice = _cli_advice(n_vertices, n_faces, realize, T, batch, extra)
         check_interpolation_memory(
-            n_vertices, n_faces, realization(realize), T, batch=max(1, min(batch, T)),
-            extra=extra, advice=_CLI_ADVICE,
-        )  # fmt: skip
+            n_vertices, n_faces, realization(realize), T, batch=batch, extra=extra, advice=advice
+        )
     except ValueError as err:
         raise InputError(_one_line(err)) from None
 
@@ -116,7 +135,9 @@ def interpolate(args: argparse.Namespace) -> int:
     if args.resume and out.is_dir():
         previous, kept = _check_resumable(out, identity, frame_names, manifest)
     try:
-        interp = ji.Interpolator(V0, V1, F, blend=args.blend, realize=args.realize)
+        interp = ji.Interpolator(
+            V0, V1, F, blend=args.blend, realize=args.realize, check_memory=False
+        )  # the whole run was checked above, with advice in the command line's terms
     except ValueError as err:
         raise InputError(_one_line(err)) from None
     try:
