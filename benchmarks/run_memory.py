@@ -1,7 +1,8 @@
 """Peak memory of a frame against the memory model (`jaxinterp.solve.estimate_memory`).
 
     .venv/bin/python benchmarks/run_memory.py [--realize lscm,arap] [--sizes 10000 100000]
-        [--frames 1 8] [--mesh figure|grid] [--max-gib 6] [--json PATH]
+        [--frames 1 8] [--sequential] [--mesh figure|grid] [--max-gib 6] [--json PATH]
+    .venv/bin/python benchmarks/run_memory.py --table PATH   # a --json file against the model
 
 Every case runs in a fresh process (`--_worker`): it imports JAX and jaxinterp, loads the mesh
 pair, resets the resident-set high-water mark (`echo 5 > /proc/self/clear_refs`, Linux >= 4.0)
@@ -162,6 +163,25 @@ def run_case(path: pathlib.Path, realize: str, frames: int, sequential: bool, ti
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def print_table(rows: list[dict]) -> None:
+    """The rows (of `--json` files) as a Markdown table against the model as it is now: the
+    measured growth, the estimate and their ratio, by realization, size and frames."""
+    from jaxinterp.solve import estimate_memory
+
+    print(
+        "| realize | mesh | faces | vertices | frames | measured MB | model MB | model / measured |"
+    )
+    print("|---|---|---:|---:|---|---:|---:|---:|")
+    key = lambda r: (REALIZATIONS.index(r["realize"]), r["mesh"], r["F"], r["batch"], r["frames"])
+    for r in sorted(rows, key=key):
+        est = estimate_memory(r["V"], r["F"], r["realize"], r["frames"], batch=r["batch"])
+        frames = f"{r['frames']}" + (" (1 per call)" if r["batch"] < r["frames"] else "")
+        print(
+            f"| {r['realize']} | {r['mesh']} | {r['F']} | {r['V']} | {frames} |"
+            f" {r['growth'] / 1e6:.0f} | {est / 1e6:.0f} | {est / r['growth']:.2f} |"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--realize", default="lscm", help=",".join(REALIZATIONS))
@@ -173,11 +193,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--timeout-s", type=float, default=900.0)
     p.add_argument("--cache", type=pathlib.Path, default=HERE / "results" / "memory_meshes")
     p.add_argument("--json", type=pathlib.Path, default=None, help="append the rows (JSON lines)")
+    p.add_argument(
+        "--table", type=pathlib.Path, default=None, help="only print the rows of a --json file"
+    )
     p.add_argument("--_worker", nargs=3, default=None, help=argparse.SUPPRESS)
     opts = p.parse_args(argv)
     if opts._worker:
         path, realize, frames = opts._worker
         print(json.dumps(worker(path, realize, int(frames), opts.sequential)))
+        return 0
+    if opts.table is not None:
+        print_table([json.loads(line) for line in opts.table.read_text().splitlines() if line])
         return 0
 
     from jaxinterp.solve import estimate_memory

@@ -51,6 +51,7 @@ another 0.96 GB.
 """
 
 import dataclasses
+import math
 import os
 import re
 
@@ -85,7 +86,8 @@ class MemoryModel:
 
     **Fields** (bytes): `name` (how messages name the job), `fixed` (`A`), `per_face` (`B`, one
     frame), `per_batched_frame` (`C`, per face and further frame of one call), `factors` (`D`,
-    per face, one frame's cached factorizations) and `factorizations_per_frame`.
+    per face, one frame's cached factorizations), `factorizations_per_frame`, and `per_face_log`
+    (`E`, per face and doubling of the size: the fill-in of the sparse factors).
     """
 
     name: str
@@ -94,6 +96,7 @@ class MemoryModel:
     per_batched_frame: float
     factors: float
     factorizations_per_frame: int = 1
+    per_face_log: float = 0.0
 
     def estimate(
         self, n_vertices: int, n_faces: int, n_frames: int, *, batch: int, cache_size: int | None
@@ -110,7 +113,8 @@ class MemoryModel:
             per_frame = self.factorizations_per_frame
             cap = max(1, min(cache_size // per_frame, max(RETAIN, 2 * batch)))
             cached_frames, factors = min(n_frames, cap), self.factors
-        total = self.fixed + n * (self.per_face + self.per_batched_frame * (batch - 1))
+        one = self.per_face + self.per_face_log * math.log2(n)
+        total = self.fixed + n * (one + self.per_batched_frame * (batch - 1))
         total += n * factors * (cached_frames - 1)
         return int(total)
 
