@@ -2,6 +2,7 @@
 (opt-in, `JAXINTERP_SCALE_TEST=1`) a 100k-face interpolation whose peak RSS is measured."""
 
 import json
+import math
 import os
 import pathlib
 import subprocess
@@ -31,9 +32,34 @@ REALIZATIONS = tuple(MODELS)  # the calibrated models: one per built-in realizat
 
 @pytest.mark.parametrize("case", CALIBRATION, ids=lambda c: f"{c[0]}-{c[2]}-{c[3]}x{c[4]}")
 def test_reproduces_its_calibration(case):
+    # never more than 10% under a measured peak (a refusal must not let through a run that does
+    # not fit), and at most 20% over it
     realize, n_vertices, n_faces, n_frames, batch, measured = case
     estimate = estimate_memory(n_vertices, n_faces, realize, n_frames, batch=batch)
-    assert 0.8 * measured <= estimate <= 1.2 * measured
+    assert 0.9 * measured <= estimate <= 1.2 * measured
+
+
+def test_the_calibration_spans_the_sizes_and_the_realizations():
+    # single frames from 10k to 1M faces for LSCM, batches of 8 and frames one call after
+    # another; every model has single frames at 10k, 100k and 300k faces and a batch of 8
+    lscm = {(c[2] // 10_000, c[3], c[4]) for c in CALIBRATION if c[0] == "lscm"}
+    assert {(1, 1, 1), (10, 1, 1), (30, 1, 1), (100, 1, 1), (10, 8, 8), (30, 8, 8)} <= lscm
+    assert {(10, 8, 1), (30, 8, 1)} <= lscm
+    for name in ("lscm", "arap", "baxter", "bff", "cetm"):
+        sizes = {c[2] // 10_000 for c in CALIBRATION if c[0] == name and c[3] == 1}
+        assert {1, 10, 30} <= sizes, name
+        assert any(c[0] == name and c[4] == 8 for c in CALIBRATION), name
+
+
+def test_the_factors_fill_in_grows_faster_than_the_mesh():
+    # per face, a frame costs more on a larger mesh (the O(n log n) fill-in of the factors), so
+    # a model fitted at 100k faces does not under-estimate 1M faces (the 4.3 GB peak of a 1M-face
+    # LSCM frame that the linear model put at 2.6 GB)
+    est = {n: estimate_memory(n // 2, n, "lscm") for n in (10**4, 10**5, 10**6, 10**7)}
+    marginal = [(est[10 * n] - est[n]) / (9 * n) for n in (10**4, 10**5, 10**6)]  # per face
+    assert marginal[0] < marginal[1] < marginal[2]
+    one_m = next(c for c in CALIBRATION if c[0] == "lscm" and c[2] > 900_000 and c[3] == 1)
+    assert estimate_memory(one_m[1], one_m[2], "lscm") >= one_m[5] > 3.5e9
 
 
 @pytest.mark.parametrize("realize", REALIZATIONS)
@@ -55,8 +81,10 @@ def test_the_factor_cache_is_bounded_in_long_runs():
     long_run = estimate_memory(51_117, 100_890, "lscm", 256, batch=1)
     assert long_run == estimate_memory(51_117, 100_890, "lscm", 8, batch=1)
     assert estimate_memory(51_117, 100_890, "lscm", 4, batch=1) < long_run < 1.5e9
-    one_factor = ji.LSCM(solver=ji.Cholesky(cache_size=1))
-    assert estimate_memory(51_117, 100_890, one_factor, 256, batch=1) < 0.5e9
+    one_factor = ji.LSCM(solver=ji.Cholesky(cache_size=1))  # keeps one frame's factors
+    assert estimate_memory(51_117, 100_890, one_factor, 256, batch=1) == estimate_memory(
+        51_117, 100_890, "lscm", 1
+    )
     # CG keeps no factorizations
     cg = ji.LSCM(solver=ji.CG())
     assert estimate_memory(51_117, 100_890, cg, 256, batch=1) == estimate_memory(
@@ -85,7 +113,8 @@ def test_the_factor_cache_is_read_from_the_solvers():
     cetm = ji.CETM(newton_solver=ji.CG(), solver=cholesky)
     assert cetm.solvers() == (ji.CG(), cholesky)
     m, n = MODELS["cetm"], max(100_890, 2 * 51_117)  # n = max(F, 2 V)
-    expected = int(m.fixed + n * m.per_face + n * m.factors * (2 - 1))
+    one_frame = n * (m.per_face + m.per_face_log * math.log2(n))
+    expected = int(m.fixed + one_frame + n * m.factors * (2 - 1))
     assert estimate_memory(51_117, 100_890, cetm, 256, batch=1) == expected
     assert ji.LSCM(solver=ji.CG()).solvers() == (ji.CG(),)
     local_global = ji.LocalGlobal()

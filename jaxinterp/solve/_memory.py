@@ -3,17 +3,19 @@ r"""A rough model of the memory an interpolation needs, and a check against the 
 `estimate_memory(n_vertices, n_faces, realize, n_frames)` predicts the growth of the process's
 peak resident memory (RSS) caused by building an `Interpolator` and solving `n_frames` frames
 with it on the CPU with the default solver (the host sparse Cholesky), *on top of* what the
-process already holds (Python, JAX and jaxinterp imported: about 200 MB). It is
+process already holds (Python, JAX and jaxinterp imported, and the meshes). It is
 
-    A + n * (B + C * (batch - 1)) + n * D * (min(n_frames, cap) - 1),     n = max(F, 2 V),
+    A + n * (B + E log2(n) + C * (batch - 1)) + n * D * (min(n_frames, cap) - 1),
 
-with, per realization (bytes; measured peak RSS at 10k, 30k and 100k faces, single frames,
-batches of 4 and 8 frames, and 4-12 frames solved one after another, see `CALIBRATION`):
+with `n = max(F, 2 V)` and, per realization (bytes, fitted to `CALIBRATION`):
 
-- `A`: the fixed cost (compiled code, XLA buffers): 160-270 MB;
-- `B`: the per-face cost of one frame (the mesh arrays, the soup, the sparse matrix and its
-  factorizations): 1.4-5.2 kB per face;
-- `C`: the per-face cost of every further frame solved in the same batched (`vmap`) call;
+- `A`: the fixed cost (compiled code, XLA buffers);
+- `B + E log2(n)`: the per-face cost of one frame (the mesh arrays, the soup, the sparse matrix
+  and its factorizations). `E` is the factors' fill-in: under a fill-reducing ordering (AMD, or
+  nested dissection) the factor of a planar mesh's matrix holds O(n log n) entries, so the cost
+  per face grows with the size: for LSCM about 3.3 kB per face at 10k faces and 3.7 kB at 1M;
+- `C`: the per-face cost of every further frame solved in the same batched (`vmap`) call,
+  besides its factors (`D`);
 - `D`: the per-face size of the sparse factors one more frame keeps. The host solver caches
   factorizations *across calls*, but each system (sparsity pattern) keeps at most
   `max(8, 2 batch)` of them (`jaxinterp._host_solve.RETAIN`) and refactors the oldest for a new
@@ -21,18 +23,22 @@ batches of 4 and 8 frames, and 4-12 frames solved one after another, see `CALIBR
   stay (factorizations per frame: 1 for LSCM and BFF, 2 for ARAP/AEAP, about 10 for CETM, whose
   Newton steps share one pattern and whose LSCM layout keeps one per frame; Baxter's matrix is
   the same for every frame, so `D = 0`): a 256-frame run of LSCM at 100k faces keeps 8 frames'
-  factors, about 0.6 GB (`Cholesky(cache_size=1)` keeps one).
+  factors, about 0.6 GB (`Cholesky(cache_size=1)` keeps one). A batched call keeps the factors
+  of all its frames.
 
 Each realization declares its model (`AbstractRealization.memory_model()`: the built-in ones
 return those of `MODELS`, fitted here; a plug-in returns its own `MemoryModel`, or `None` to
 skip the checks) and its solvers (`solvers()`, where the factor cache is read): this module
 knows no realization.
 
-The model is rough: it reproduces its calibration points within 20% (`tests/test_memory.py`;
-they are also the data it was fitted to), it depends on the mesh's shape only through its size,
-and with the `CG` solver (accelerators) there is no factor cache (`D = 0`) while the working
-memory of CG differs (the memory of an accelerator is not modelled). Use it to refuse a run that
-cannot fit (`check_memory`), not to plan one to the megabyte.
+The model is rough: it is fitted to measurements of one family of meshes (`CALIBRATION`, up to
+1M faces; the table of measured against modelled peaks is in docs/performance.md, made by
+`benchmarks/run_memory.py`), rounded up so that it under-estimates none of them by more than
+10% and over-estimates none by more than 20% (`tests/test_memory.py`); it depends on the mesh's
+shape only through its size, and with the `CG` solver (accelerators) there is no factor cache
+(`D = 0`) while the working memory of CG differs (the memory of an accelerator is not
+modelled). Use it to refuse a run that cannot fit (`check_memory`), not to plan one to the
+megabyte.
 
 The library checks it (`check_interpolation_memory`) when an `Interpolator` is built from
 concrete inputs (one frame), when `T > 1` frames are solved in one call, and, in the command
@@ -41,13 +47,6 @@ environment variable `JAXINTERP_MEMORY_LIMIT` overrides the memory taken as avai
 (`"2G"`, `"512M"`, `"64K"`: powers of 1024, an optional `B` or `iB`; or plain bytes, `"1.5e9"`)
 simulates a smaller (or larger) machine; `"off"` turns the check off. `Interpolator(...,
 check_memory=False)` turns it off for one interpolator.
-
-Measured growth of the peak RSS (the `CALIBRATION` points: float64, CPU, the QDLDL host solver,
-figure outline meshes, Tutte target, t = 0.5 for one frame; a whole process holds about 0.2 GB
-more for Python, JAX and jaxinterp): LSCM 10k faces 0.19 GB, 100k faces 0.40 GB; ARAP 10k
-0.32 GB, 100k 0.51 GB; Baxter 10k 0.20 GB, 100k 0.30 GB; BFF 10k 0.24 GB, 100k 0.33 GB; CETM 10k
-0.31 GB, 100k 0.80 GB; LSCM 100k with 8 frames in one call 1.16 GB, with 12 frames one call after
-another 0.96 GB.
 """
 
 import dataclasses
@@ -119,16 +118,21 @@ class MemoryModel:
         return int(total)
 
 
-#: The models fitted to `CALIBRATION` (relative least squares, rounded up a little; `C` of
-#: Baxter, BFF and CETM, which have no batched calibration point, from LSCM), by the name of the
-#: built-in realization (and mode) measured; each built-in realization's `memory_model()` is one.
+#: The models fitted to `CALIBRATION`, by the name of the built-in realization (and mode)
+#: measured; each built-in realization's `memory_model()` is one. LSCM's `A`, `B`, `E`: relative
+#: least squares over its single frames (10k to 1M faces); the others' `E` is LSCM's where they
+#: solve its system (ARAP and AEAP start from it, CETM lays out with it), half of it where they
+#: factor only a vertex Laplacian (Baxter, BFF), and their `A`, `B` fitted likewise; `D` from
+#: frames one call after another (the earlier measurement where there is none); `C` the least
+#: that leaves no batch more than 8% under. Every coefficient then rounded up by 3%. AEAP is
+#: modelled as ARAP (one point measured, within the band).
 MODELS: dict[str, MemoryModel] = {
-    "lscm": MemoryModel("lscm", 175e6, 2200, 300, 800, 1),
-    "arap": MemoryModel("arap", 285e6, 2300, 950, 1200, 2),
-    "aeap": MemoryModel("aeap", 285e6, 2300, 950, 1200, 2),
-    "baxter": MemoryModel("baxter", 195e6, 1060, 300, 0, 1),
-    "bff": MemoryModel("bff", 235e6, 940, 300, 375, 1),
-    "cetm": MemoryModel("cetm", 255e6, 5400, 1000, 680, 10),
+    "lscm": MemoryModel("lscm", 215e6, 1150, 120, 820, 1, per_face_log=132),
+    "arap": MemoryModel("arap", 380e6, 1100, 140, 1240, 2, per_face_log=132),
+    "aeap": MemoryModel("aeap", 380e6, 1100, 140, 1240, 2, per_face_log=132),
+    "baxter": MemoryModel("baxter", 260e6, 920, 220, 0, 1, per_face_log=66),
+    "bff": MemoryModel("bff", 255e6, 580, 70, 390, 1, per_face_log=66),
+    "cetm": MemoryModel("cetm", 290e6, 3120, 1460, 705, 10, per_face_log=132),
 }
 
 #: The factorizations `Cholesky()` keeps by default (its `cache_size`): the cache a model taken by
@@ -141,28 +145,35 @@ DEFAULT_CACHE_SIZE = 256
 #: solver, each in a fresh process (growth of `VmHWM` from after the imports and the mesh to
 #: after the frames; frames at t evenly spaced in [0.3, 0.7], t = 0.5 for one frame).
 CALIBRATION: tuple[tuple[str, int, int, int, int, int], ...] = (
-    ("lscm", 5255, 10084, 1, 1, 188932 * _KB),
-    ("lscm", 15365, 29993, 1, 1, 239868 * _KB),
-    ("lscm", 51117, 100890, 1, 1, 388264 * _KB),
-    ("lscm", 5255, 10084, 8, 8, 270880 * _KB),
-    ("lscm", 51117, 100890, 4, 4, 696636 * _KB),
-    ("lscm", 51117, 100890, 8, 8, 1129732 * _KB),
-    ("lscm", 51117, 100890, 12, 1, 936192 * _KB),
-    ("arap", 5255, 10084, 1, 1, 309736 * _KB),
-    ("arap", 15365, 29993, 1, 1, 348772 * _KB),
-    ("arap", 51117, 100890, 1, 1, 499376 * _KB),
-    ("arap", 5255, 10084, 8, 8, 434228 * _KB),
-    ("arap", 51117, 100890, 4, 4, 1177080 * _KB),
-    ("arap", 51117, 100890, 5, 1, 981128 * _KB),
-    ("baxter", 5255, 10084, 1, 1, 199452 * _KB),
-    ("baxter", 51117, 100890, 1, 1, 293908 * _KB),
-    ("baxter", 51117, 100890, 5, 1, 288948 * _KB),
-    ("bff", 5255, 10084, 1, 1, 237080 * _KB),
-    ("bff", 51117, 100890, 1, 1, 320528 * _KB),
-    ("bff", 51117, 100890, 4, 1, 431432 * _KB),
-    ("cetm", 5255, 10084, 1, 1, 302992 * _KB),
-    ("cetm", 51117, 100890, 1, 1, 783548 * _KB),
-    ("cetm", 51117, 100890, 4, 1, 984436 * _KB),
+    ("lscm", 5245, 10064, 1, 1, 231892 * _KB),
+    ("lscm", 5245, 10064, 8, 8, 322868 * _KB),
+    ("lscm", 51063, 100782, 1, 1, 524164 * _KB),
+    ("lscm", 51063, 100782, 8, 1, 1084448 * _KB),
+    ("lscm", 51063, 100782, 8, 8, 1142816 * _KB),
+    ("lscm", 152922, 303518, 1, 1, 1231196 * _KB),
+    ("lscm", 152922, 303518, 8, 1, 2872104 * _KB),
+    ("lscm", 152922, 303518, 8, 8, 3078576 * _KB),
+    ("lscm", 506678, 1009112, 1, 1, 3813576 * _KB),
+    ("arap", 5245, 10064, 1, 1, 391044 * _KB),
+    ("arap", 5245, 10064, 8, 8, 475804 * _KB),
+    ("arap", 51063, 100782, 1, 1, 656364 * _KB),
+    ("arap", 51063, 100782, 8, 8, 1613204 * _KB),
+    ("arap", 152922, 303518, 1, 1, 1396908 * _KB),
+    ("aeap", 51063, 100782, 1, 1, 644488 * _KB),
+    ("baxter", 5245, 10064, 1, 1, 259628 * _KB),
+    ("baxter", 5245, 10064, 8, 8, 302356 * _KB),
+    ("baxter", 51063, 100782, 1, 1, 454312 * _KB),
+    ("baxter", 51063, 100782, 8, 8, 528124 * _KB),
+    ("baxter", 152922, 303518, 1, 1, 841056 * _KB),
+    ("bff", 5245, 10064, 1, 1, 254108 * _KB),
+    ("bff", 5245, 10064, 8, 8, 311600 * _KB),
+    ("bff", 51063, 100782, 1, 1, 409956 * _KB),
+    ("bff", 51063, 100782, 8, 8, 698304 * _KB),
+    ("bff", 152922, 303518, 1, 1, 748840 * _KB),
+    ("cetm", 5245, 10064, 1, 1, 322976 * _KB),
+    ("cetm", 5245, 10064, 8, 8, 470740 * _KB),
+    ("cetm", 51063, 100782, 1, 1, 767372 * _KB),
+    ("cetm", 152922, 303518, 1, 1, 1904536 * _KB),
 )
 
 
