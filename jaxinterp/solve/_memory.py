@@ -132,7 +132,7 @@ MODELS: dict[str, MemoryModel] = {
     "aeap": MemoryModel("aeap", 380e6, 1100, 140, 1240, 2, per_face_log=132),
     "baxter": MemoryModel("baxter", 260e6, 920, 220, 0, 1, per_face_log=66),
     "bff": MemoryModel("bff", 255e6, 580, 70, 390, 1, per_face_log=66),
-    "cetm": MemoryModel("cetm", 290e6, 3120, 1460, 705, 10, per_face_log=132),
+    "cetm": MemoryModel("cetm", 290e6, 3120, 920, 705, 10, per_face_log=132),
 }
 
 #: The factorizations `Cholesky()` keeps by default (its `cache_size`): the cache a model taken by
@@ -173,6 +173,7 @@ CALIBRATION: tuple[tuple[str, int, int, int, int, int], ...] = (
     ("cetm", 5245, 10064, 1, 1, 322976 * _KB),
     ("cetm", 5245, 10064, 8, 8, 470740 * _KB),
     ("cetm", 51063, 100782, 1, 1, 767372 * _KB),
+    ("cetm", 51063, 100782, 8, 8, 1797864 * _KB),
     ("cetm", 152922, 303518, 1, 1, 1904536 * _KB),
 )
 
