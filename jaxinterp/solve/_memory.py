@@ -13,7 +13,7 @@ with `n = max(F, 2 V)` and, per realization (bytes, fitted to `CALIBRATION`):
 - `B + E log2(n)`: the per-face cost of one frame (the mesh arrays, the soup, the sparse matrix
   and its factorizations). `E` is the factors' fill-in: under a fill-reducing ordering (AMD, or
   nested dissection) the factor of a planar mesh's matrix holds O(n log n) entries, so the cost
-  per face grows with the size: for LSCM about 3.3 kB per face at 10k faces and 3.7 kB at 1M;
+  per face grows with the size: for LSCM about 2.9 kB per face at 10k faces and 3.8 kB at 1M;
 - `C`: the per-face cost of every further frame solved in the same batched (`vmap`) call,
   besides its factors (`D`);
 - `D`: the per-face size of the sparse factors one more frame keeps. The host solver caches
@@ -127,12 +127,12 @@ class MemoryModel:
 #: that leaves no batch more than 8% under. Every coefficient then rounded up by 3%. AEAP is
 #: modelled as ARAP (one point measured, within the band).
 MODELS: dict[str, MemoryModel] = {
-    "lscm": MemoryModel("lscm", 215e6, 1150, 120, 820, 1, per_face_log=132),
-    "arap": MemoryModel("arap", 380e6, 1100, 140, 1240, 2, per_face_log=132),
-    "aeap": MemoryModel("aeap", 380e6, 1100, 140, 1240, 2, per_face_log=132),
-    "baxter": MemoryModel("baxter", 260e6, 920, 220, 0, 1, per_face_log=66),
-    "bff": MemoryModel("bff", 255e6, 580, 70, 390, 1, per_face_log=66),
-    "cetm": MemoryModel("cetm", 290e6, 3120, 920, 705, 10, per_face_log=132),
+    "lscm": MemoryModel("lscm", 215e6, 990, 150, 825, 1, per_face_log=140),
+    "arap": MemoryModel("arap", 380e6, 950, 10, 1195, 2, per_face_log=140),
+    "aeap": MemoryModel("aeap", 380e6, 950, 10, 1195, 2, per_face_log=140),
+    "baxter": MemoryModel("baxter", 260e6, 840, 220, 0, 1, per_face_log=70),
+    "bff": MemoryModel("bff", 255e6, 510, 60, 390, 1, per_face_log=70),
+    "cetm": MemoryModel("cetm", 290e6, 2970, 920, 705, 10, per_face_log=140),
 }
 
 #: The factorizations `Cholesky()` keeps by default (its `cache_size`): the cache a model taken by
@@ -147,6 +147,8 @@ DEFAULT_CACHE_SIZE = 256
 CALIBRATION: tuple[tuple[str, int, int, int, int, int], ...] = (
     ("lscm", 5245, 10064, 1, 1, 231892 * _KB),
     ("lscm", 5245, 10064, 8, 8, 322868 * _KB),
+    ("lscm", 15355, 29973, 1, 1, 287668 * _KB),
+    ("lscm", 15355, 29973, 8, 8, 495260 * _KB),
     ("lscm", 51063, 100782, 1, 1, 524164 * _KB),
     ("lscm", 51063, 100782, 8, 1, 1084448 * _KB),
     ("lscm", 51063, 100782, 8, 8, 1142816 * _KB),
@@ -157,6 +159,7 @@ CALIBRATION: tuple[tuple[str, int, int, int, int, int], ...] = (
     ("arap", 5245, 10064, 1, 1, 391044 * _KB),
     ("arap", 5245, 10064, 8, 8, 475804 * _KB),
     ("arap", 51063, 100782, 1, 1, 656364 * _KB),
+    ("arap", 51063, 100782, 8, 1, 1482048 * _KB),
     ("arap", 51063, 100782, 8, 8, 1613204 * _KB),
     ("arap", 152922, 303518, 1, 1, 1396908 * _KB),
     ("aeap", 51063, 100782, 1, 1, 644488 * _KB),
