@@ -201,4 +201,5 @@ def test_a_mesh_too_large_is_refused_before_it_is_parsed(work, capsys, monkeypat
         capsys=capsys,
     )  # fmt: skip
     assert rc == 1 and "faces" in err and "needs about" in err
-    assert "malformed" not in err and "Cholesky" not in err and "--batch" in err
+    # advice in the command line's own options (one frame: no --batch to lower)
+    assert "malformed" not in err and "Cholesky" not in err and "--realize" in err

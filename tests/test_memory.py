@@ -253,8 +253,12 @@ def test_cli_refuses_a_mesh_too_large_for_the_memory(tmp_path):
     assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, proc.stderr
-    # the whole run: 16 frames, 8 per call (the default --batch), ARAP's default options here
-    needed = estimate_memory(len(V0), len(F), "arap", 16, batch=8)
+    # the whole run: 16 frames, 8 per call (the default --batch), ARAP's default options here,
+    # and the command line's own per-frame records
+    from jaxinterp._cli._run import CLI_FRAME_BYTES
+
+    extra = 16 * (CLI_FRAME_BYTES + 4 * 16 * len(V0) + 17 * len(F))
+    needed = estimate_memory(len(V0), len(F), "arap", 16, batch=8) + extra
     assert lines[0].startswith(
         f"jaxinterp: error: the interpolation (arap of {len(F)} faces and {len(V0)} vertices, 16"
         f" frames, 8 per call) needs about {needed / 1e9:.3g} GB of memory, more than the 0.0105"
