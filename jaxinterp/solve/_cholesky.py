@@ -1,4 +1,4 @@
-"""`Cholesky`: the sparse direct solver on the host, behind `jax.pure_callback`.
+"""`Cholesky`: the sparse direct solver on the host, behind an XLA FFI custom call.
 
 The pinned matrix (`PinnedMatrix`) is assembled and factored on the host by a `HostSolver`,
 which keeps the symbolic analysis of every sparsity pattern and the numeric factorizations of
@@ -67,8 +67,10 @@ def _direct_residual_bound(dtype) -> float:
 class Cholesky(AbstractLinearSolver):
     """The host sparse direct solver (the fast CPU path), with the state it keeps.
 
-    The matrix is assembled on the host and factored (behind `jax.pure_callback`) by QDLDL (an
-    LDL^T factorization after an AMD ordering) unless another backend is chosen. Every frame of
+    The matrix is assembled on the host and factored by QDLDL (an LDL^T factorization after an
+    AMD ordering) unless another backend is chosen, behind an XLA FFI custom call
+    (`jaxinterp.solve._host_solve`: a target name, so that a program using it can be kept in
+    JAX's persistent compilation cache). Every frame of
     one mesh has the same sparsity pattern: its ordering and symbolic analysis are done once, and
     a new frame's matrix is refactored numerically into an existing factorization. Numeric
     factorizations are cached by the matrix's values, so the iterations of a Local/Global frame,
@@ -157,9 +159,9 @@ class Cholesky(AbstractLinearSolver):
     ) -> tuple[Float[Array, "..."], SolveStats]:
         """Factors `system.matrix` on the host and solves (`x0` unused). The relative residual
         is checked after the solve, so a solve that lost its accuracy (or a frame of non-finite
-        weights, solved as NaN) is reported like a CG failure; a factorization that the backend
-        refuses (a zero pivot of a singular matrix) raises the backend's error through the
-        callback (`docs/errors.md`)."""
+        weights, solved as NaN) is reported like a CG failure, and so is a factorization that
+        the backend refuses (a zero pivot of a singular matrix: its frame is solved as NaN;
+        `docs/errors.md`)."""
         M = system.matrix
         if M is None:
             raise ValueError("Cholesky needs the system's sparse terms (SPDSystem(matrix=...))")

@@ -15,6 +15,10 @@ import scipy.sparse.linalg
 
 from ._host_pattern import Pattern
 
+#: What the backends raise for a matrix they cannot factor (QDLDL and cholespy: `ValueError`,
+#: SuperLU: `RuntimeError`, CHOLMOD through CVXOPT: `ArithmeticError`).
+REFUSALS = (ValueError, RuntimeError, ArithmeticError)
+
 
 def resolve_backend(name: str) -> str:
     """`"auto"`: QDLDL, else cholespy, else SciPy, whichever is installed first."""

@@ -28,7 +28,7 @@ import weakref
 import numpy as np
 
 from ._factor_cache import MAX_PATTERNS, RETAIN, FactorCache
-from ._host_backends import BACKENDS, resolve_backend
+from ._host_backends import BACKENDS, REFUSALS, resolve_backend
 from ._host_pattern import Pattern
 
 #: The frames of a call whose matrices have fewer nonzeros in all are factored and solved in the
@@ -220,7 +220,19 @@ class HostSolver:
         return [y for chunk in pool.map(lambda c: [fn(x) for x in c], chunks) for y in chunk]
 
     def solve(
-        self, edges, weights, pins, boundary, nxt, prv, b, *, n: int, lscm: bool, backend: str
+        self,
+        edges,
+        weights,
+        pins,
+        boundary,
+        nxt,
+        prv,
+        b,
+        *,
+        n: int,
+        lscm: bool,
+        backend: str,
+        refused: str = "raise",
     ) -> np.ndarray:
         """Solves the pinned systems of one host callback (NumPy in, NumPy out, float64).
 
@@ -228,7 +240,10 @@ class HostSolver:
         axes those of `vmap` (broadcast against each other); `boundary`, `nxt`, `prv` the outer
         boundary and its neighbours for `lscm` (the pinned LSCM Hessian on interleaved unknowns),
         else empty (the pinned edge Laplacian, applied to each column of `b`). `n`: vertices;
-        `backend`: a name of `jaxinterp.Cholesky`'s backends.
+        `backend`: a name of `jaxinterp.Cholesky`'s backends; `refused`: what a factorization
+        that the backend refuses (a zero pivot of a singular matrix) does: `"raise"` the
+        backend's error, or `"nan"`: its frame is solved as NaN and the others as usual (what
+        the compiled solve uses, whose residual check then reports the frame).
         """
         if self.closed:
             raise ValueError(
@@ -267,22 +282,38 @@ class HostSolver:
             if backend not in BACKENDS:
                 raise ValueError(f"backend must be one of {sorted(BACKENDS)}, got {backend!r}")
             pattern = self._cache.pattern(edges, boundary, nxt, prv, n, lscm)
-            entries = self._cache.acquire(pattern, backend, wb, pb, self._map)
             try:
-
-                def solve(k: int) -> None:
-                    rhs = bb[k].reshape(-1) if lscm else bb[k]
-                    x = entries[k].factor.solve(np.ascontiguousarray(rhs))
-                    out[live[k]] = x.reshape(bb[k].shape)
-
-                self._map(solve, list(range(len(entries))), entries[0].factor.releases_gil, pattern)
-            finally:
-                self._cache.release(entries)
+                self._solve_frames(pattern, backend, wb, pb, bb, out, live, lscm)
+            except REFUSALS:
+                if refused != "nan":
+                    raise
+                for k in range(live.size):  # again frame by frame: the refused ones to NaN
+                    try:
+                        one = slice(k, k + 1)
+                        self._solve_frames(pattern, backend, wb[one], pb[one], bb[one], out,
+                                           live[one], lscm)  # fmt: skip
+                    except REFUSALS:
+                        out[live[k]] = np.nan
             return out.reshape(b.shape)
         finally:
             with self._lock:
                 self._calls += 1
                 self._host_s += time.perf_counter() - start
+
+    def _solve_frames(self, pattern, backend, wb, pb, bb, out, live, lscm: bool) -> None:
+        """Factors the frames `k` (weights `wb[k]`, pins `pb[k]`) and solves `bb[k]` into
+        `out[live[k]]`."""
+        entries = self._cache.acquire(pattern, backend, wb, pb, self._map)
+        try:
+
+            def solve(k: int) -> None:
+                rhs = bb[k].reshape(-1) if lscm else bb[k]
+                x = entries[k].factor.solve(np.ascontiguousarray(rhs))
+                out[live[k]] = x.reshape(bb[k].shape)
+
+            self._map(solve, list(range(len(entries))), entries[0].factor.releases_gil, pattern)
+        finally:
+            self._cache.release(entries)
 
 
 def _close_all() -> None:

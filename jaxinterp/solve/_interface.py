@@ -66,7 +66,7 @@ class SPDSystem(eqx.Module):
 class AbstractLinearSolver(eqx.Module):
     """A solver of `SPDSystem`s: `solve(system, b, x0) -> (x, SolveStats)`.
 
-    `on_host` says whether the solve runs on the host behind `jax.pure_callback` (in float64
+    `on_host` says whether the solve runs on the host behind an FFI custom call (in float64
     whatever the dtype; not shardable over several CPU devices, whose callbacks deadlock).
     """
 
