@@ -48,6 +48,7 @@ from .geometry._connectivity import Connectivity, connectivity
 from .geometry._soup import soup_triangles
 from .realize import AbstractRealization, realization
 from .realize._align import AbstractAlignment, Centroid
+from .solve._checks import error_if
 
 
 class Frame(eqx.Module):
@@ -340,7 +341,7 @@ def _check_finite(
     converged = stats.get("converged", jnp.asarray(True))
     stats = dict(stats, converged=converged & finite)
     if raise_non_finite and _throws(realization):
-        X = eqx.error_if(X, ~finite, _NON_FINITE)
+        X = error_if(X, ~finite, _NON_FINITE)
     return X, stats
 
 

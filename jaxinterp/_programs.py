@@ -24,14 +24,17 @@ from typing import Any, ClassVar
 import equinox as eqx
 import jax
 import numpy as np
+from jax.experimental import checkify
 
 from ._batching import CHUNK_FACES, concatenate, in_chunks
 from ._runtime_errors import (
     CALLBACK_LOG,
+    ON_ERROR,
     RUNTIME_ERRORS,
     QuietCallbackFailure,
     readable,
 )
+from .solve._checks import Checks, recording
 from .solve._host_solve import host_threads
 
 
@@ -173,11 +176,32 @@ class Programs:
 
 
 def _compile(fn: Callable, treedef, dynamic: tuple[bool, ...], static: tuple) -> Callable:
-    """`jax.jit` of `fn` over the array leaves of an interpolator of this structure."""
+    """`jax.jit` of `fn` over the array leaves of an interpolator of this structure.
+
+    Its run-time checks are returned by the program as a status (`jaxinterp.solve._checks`:
+    functionalized by `checkify`, recorded while this program is traced), not host callbacks,
+    so that JAX's persistent compilation cache can keep it; a failed check raises `CheckFailed`
+    with its message after the call. In equinox's other `EQX_ON_ERROR` modes, the checks stay
+    `equinox.error_if` (they act inside the program)."""
 
     def run(arrays, t):
         a, s = iter(arrays), iter(static)
         leaves = [next(a) if d else next(s) for d in dynamic]
         return fn(jax.tree.unflatten(treedef, leaves), t)
 
-    return jax.jit(run)
+    if ON_ERROR != "raise":
+        return jax.jit(run)
+    checks = Checks()
+
+    def recorded(arrays, t):
+        with recording(checks):
+            return run(arrays, t)
+
+    program = jax.jit(checkify.checkify(recorded, errors=checkify.user_checks))
+
+    def call(arrays, t):
+        error, out = program(arrays, t)
+        checks.raise_if_failed(error)
+        return out
+
+    return call

@@ -19,6 +19,8 @@ import logging
 import equinox as eqx
 import numpy as np
 
+from .solve._checks import CheckFailed
+
 try:
     from equinox._config import EQX_ON_ERROR as _EQX_ON_ERROR
 except ImportError:  # not a public name of equinox: assume its default
@@ -61,6 +63,8 @@ def raise_if_interrupted(err: BaseException) -> None:
 def check_message(err: BaseException) -> str | None:
     """The message of the `equinox.error_if` check that `err` wraps, or `None`."""
     text = str(err)
+    if isinstance(err, CheckFailed):  # a status returned by a `Programs` program
+        return text
     if isinstance(err, eqx.EquinoxRuntimeError):
         marker = "equinox.EquinoxRuntimeError: "
         if marker in text:

@@ -27,6 +27,7 @@ from .geometry._scale import working_scale
 from .geometry._soup import triangle_areas
 from .realize import AbstractRealization
 from .realize._align import AbstractAlignment, Anchors
+from .solve._checks import error_if
 
 _X64_HINT = (
     "enable float64 with jax.config.update('jax_enable_x64', True) at the start of the program,"
@@ -70,7 +71,7 @@ def check_traced_poses(V0: Any, V1: Any, F: np.ndarray) -> tuple[Array, Array]:
     s = working_scale(V0, V1)
     a0 = triangle_areas(V0[F] / s)
     a1 = triangle_areas(V1[F] / s)
-    V1 = eqx.error_if(
+    V1 = error_if(
         V1,
         jnp.any(a0 <= 0) | jnp.any(a1 <= 0),
         "a face is clockwise or degenerate in V0 or flipped or degenerate in V1",
@@ -96,7 +97,7 @@ def check_time(t: ArrayLike) -> Array | np.ndarray:
             raise ValueError(f"t must be a scalar or a 1-D array of times, got shape {t.shape}")
         if not jnp.issubdtype(t.dtype, jnp.floating):
             t = t.astype(float)
-        return eqx.error_if(t, ~jnp.all(jnp.isfinite(t)), "t must be finite (got NaN or Inf)")
+        return error_if(t, ~jnp.all(jnp.isfinite(t)), "t must be finite (got NaN or Inf)")
     try:
         raw = np.asarray(t)
         if raw.dtype.kind not in "biuf":  # strings ("0.5"), objects, complex numbers, None

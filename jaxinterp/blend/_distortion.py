@@ -1,6 +1,5 @@
 r"""Conformal and area distortion of a map, and the distortion error of a frame (Sec. 3.3, 4)."""
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -8,6 +7,7 @@ from jaxtyping import Array, ArrayLike, Float, Int
 
 from ..geometry._scale import power_of_two_scale
 from ..geometry._soup import triangle_areas
+from ..solve._checks import error_if
 from ._blend import face_jacobians, singular_values
 
 
@@ -38,7 +38,7 @@ def _check_measured(
                 f" faces {bad[:5].tolist()}"
             )
     if isinstance(V, jax.core.Tracer):
-        V = eqx.error_if(V, ~jnp.all(jnp.isfinite(V)), f"{name} has NaN or Inf vertices")
+        V = error_if(V, ~jnp.all(jnp.isfinite(V)), f"{name} has NaN or Inf vertices")
     else:
         bad = np.flatnonzero(~np.all(np.isfinite(np.asarray(V)), axis=1))
         if bad.size:

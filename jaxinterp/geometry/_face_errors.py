@@ -8,9 +8,10 @@ tuple of `n_faces * CAP` messages is ever made.
 from collections.abc import Sequence
 from typing import TypeVar
 
-import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, PyTree
+
+from ..solve._checks import branched_error_if
 
 _X = TypeVar("_X", bound=PyTree)
 
@@ -48,4 +49,4 @@ def error_if_faces(x: _X, bad: Bool[Array, " F"], template: str) -> _X:
     count = jnp.sum(bad)
     cap = _FaceMessages.CAP
     index = jnp.argmax(bad) * cap + jnp.minimum(count, cap - 1)
-    return eqx.branched_error_if(x, count > 0, index, _FaceMessages(template, bad.shape[0]))
+    return branched_error_if(x, count > 0, index, _FaceMessages(template, bad.shape[0]))

@@ -33,6 +33,7 @@ from .._interpolate import Frame, Interpolator
 from ..blend._blend import Blend
 from ..realize import AbstractRealization
 from ..realize._align import lumped_areas
+from ..solve._checks import error_if
 from ._pose_blend import PoseBlend
 
 SPLINES = ("bspline", "piecewise")
@@ -89,7 +90,7 @@ def _check_times(times, n: int) -> Array | np.ndarray:
         times = jnp.asarray(times)
         if times.shape != (n,):
             raise ValueError(f"times must have shape ({n},) (one a key), got {times.shape}")
-        return eqx.error_if(
+        return error_if(
             times, ~jnp.all(jnp.diff(times) > 0), "times must increase strictly (traced)"
         )
     arr = np.asarray(times, dtype=float)

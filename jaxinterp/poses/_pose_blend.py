@@ -28,6 +28,7 @@ from ..geometry._soup import soup_triangles
 from ..realize import AbstractRealization, realization, registry
 from ..realize._align import _rotate, area_centroid, lumped_areas, rotation_angle
 from ..solve import _memory
+from ..solve._checks import error_if
 
 #: The weights of a call must sum to 1 to within this (absolute) tolerance.
 WEIGHT_ATOL = 1e-9
@@ -206,7 +207,7 @@ def _check_weights(pb: PoseBlend, w) -> Array | np.ndarray:
         if w.ndim not in (1, 2) or w.shape[-1] != n:
             raise ValueError(f"w must have shape ({n},) or (B, {n}), got {w.shape}")
         bad = ~jnp.all(jnp.isfinite(w)) | jnp.any(jnp.abs(jnp.sum(w, -1) - 1) > WEIGHT_ATOL)
-        return eqx.error_if(w, bad, f"the weights w must be finite and sum to 1 (+-{WEIGHT_ATOL})")
+        return error_if(w, bad, f"the weights w must be finite and sum to 1 (+-{WEIGHT_ATOL})")
     try:
         w = np.asarray(w, dtype=float)
     except (TypeError, ValueError) as err:

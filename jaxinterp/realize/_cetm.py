@@ -59,6 +59,7 @@ from ..geometry._intrinsic import (
     intrinsic_laplacian,
 )
 from ..geometry._laplacian import EdgeLaplacian, solve_pinned
+from ..solve._checks import error_if
 from ..solve._linear_solve import CG, Cholesky, LinearSolver, tight_solver
 from ..solve._memory import MODELS, MemoryModel
 from ..solve._options import check_integer, check_tolerance
@@ -270,7 +271,7 @@ def cetm_scale_factors(
         ell, conn, newton_options=newton_options, solver=angle_solver(solver)
     )
     if throw:
-        u = eqx.error_if(
+        u = error_if(
             u,
             ~stats["converged"],
             "CETM: Newton's method did not flatten the metric (largest angle defect above atol "

@@ -56,6 +56,7 @@ from ..geometry._laplacian import (
     solve_pinned,
 )
 from ..geometry._soup import triangle_areas
+from ..solve._checks import error_if
 from ..solve._fixed_point import Anderson, FixedPointIteration, solve_fixed_point
 from ..solve._implicit import StationaryProblem, stationary_point
 from ..solve._linear_solve import LinearSolver, tight_solver
@@ -318,7 +319,7 @@ class LocalGlobal(AbstractRealization):
         X0, args, stats = self.initial(interp, t)
         X, (steps, converged) = self._solve(X0, args)
         if self.throw:
-            X = eqx.error_if(
+            X = error_if(
                 X,
                 ~converged,
                 f"Local/Global {self.mode.upper()} did not converge within max_steps="

@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from ._checks import error_if
 from ._interface import AbstractLinearSolver, SolveStats, SPDSystem, vdot
 from ._options import check_integer, check_tolerance
 
@@ -139,7 +140,7 @@ def cg_solve(
         matvec, b, solve, transpose_solve, symmetric=True, has_aux=True
     )
     if options.throw:
-        x = eqx.error_if(
+        x = error_if(
             x,
             ~stats.converged,
             "conjugate gradients did not converge within max_steps (or produced a non-finite "

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ._checks import error_if
 from ._host_solve import host_spd_solve
 from ._host_solver import HostSolver, lookup
 from ._interface import AbstractLinearSolver, SolveStats, SPDSystem, vdot
@@ -175,7 +176,7 @@ class Cholesky(AbstractLinearSolver):
         b_norm = jnp.sqrt(vdot(b, b))
         rel = jnp.sqrt(vdot(r, r)) / jnp.where(b_norm > 0, b_norm, 1.0)
         converged = jnp.isfinite(rel) & (rel < _direct_residual_bound(b.dtype))
-        x = eqx.error_if(
+        x = error_if(
             x, ~converged, "the sparse direct solve failed (the matrix is singular or not finite)"
         )
         return x, SolveStats(steps=jnp.array(1), residual=rel, converged=converged)

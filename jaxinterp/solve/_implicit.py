@@ -34,6 +34,7 @@ import jax.numpy as jnp
 import jax.tree_util as jtu
 from jaxtyping import Array, PyTree
 
+from ._checks import error_if
 from ._linear_solve import CG, pcg
 
 
@@ -123,7 +124,7 @@ def _stationary_point_jvp(primals, tangents, *, problem: StationaryProblem):
         # for the drift of its recursive residual, meant for a solve that stopped on its own).
         converged = stats.converged & ((stats.steps < problem.max_steps) | (stats.residual <= rtol))
         if problem.throw:
-            mu = eqx.error_if(
+            mu = error_if(
                 mu,
                 ~converged,
                 f"the implicit derivative's conjugate gradients (on the energy's Hessian) did "
