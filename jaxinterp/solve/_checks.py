@@ -53,8 +53,9 @@ class Checks:
         exc = error.get_exception()
         if exc is None:
             return None
-        if isinstance(exc, checkify.BatchedError):  # the first failing element of a batch
-            exc = exc.error_mapping[min(exc.error_mapping)]
+        mapping = getattr(exc, "error_mapping", None)  # a batched error: its first element's
+        if mapping:
+            exc = mapping[min(mapping)]
         fmt = getattr(exc, "fmt_string", "")
         if not fmt.startswith(_PREFIX):
             return str(exc)
