@@ -181,16 +181,19 @@ def _compile(fn: Callable, treedef, dynamic: tuple[bool, ...], static: tuple) ->
     Its run-time checks are returned by the program as a status (`jaxinterp.solve._checks`:
     functionalized by `checkify`, recorded while this program is traced), not host callbacks,
     so that JAX's persistent compilation cache can keep it; a failed check raises `CheckFailed`
-    with its message after the call. In equinox's other `EQX_ON_ERROR` modes, the checks stay
-    `equinox.error_if` (they act inside the program)."""
+    with its message after the call. Where checkify cannot functionalize a program (it refuses a
+    `vmap`-ed `while_loop`: the batches of the iterative realizations and solvers), that shape
+    runs a program with `equinox.error_if`, as do all of them in equinox's other
+    `EQX_ON_ERROR` modes (the checks act inside the program)."""
 
     def run(arrays, t):
         a, s = iter(arrays), iter(static)
         leaves = [next(a) if d else next(s) for d in dynamic]
         return fn(jax.tree.unflatten(treedef, leaves), t)
 
+    plain = jax.jit(run)
     if ON_ERROR != "raise":
-        return jax.jit(run)
+        return plain
     checks = Checks()
 
     def recorded(arrays, t):
@@ -198,10 +201,20 @@ def _compile(fn: Callable, treedef, dynamic: tuple[bool, ...], static: tuple) ->
             return run(arrays, t)
 
     program = jax.jit(checkify.checkify(recorded, errors=checkify.user_checks))
+    refused: set[tuple] = set()  # the argument shapes whose checks checkify refused
 
     def call(arrays, t):
-        error, out = program(arrays, t)
-        checks.raise_if_failed(error)
-        return out
+        shapes = (np.shape(t), *(x.shape for x in arrays))
+        if shapes not in refused:
+            try:
+                error, out = program(arrays, t)
+            except ValueError as err:  # raised while tracing, before anything ran
+                if "Checkify does not support" not in str(err):
+                    raise
+                refused.add(shapes)
+            else:
+                checks.raise_if_failed(error)
+                return out
+        return plain(arrays, t)
 
     return call
