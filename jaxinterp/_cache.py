@@ -10,9 +10,13 @@ calls it once, before the first frame:
     ji.use_compilation_cache("/scratch/xla")   # a folder of your choice
 
 `JAXINTERP_CACHE_DIR` moves the folder, or turns the cache off with `off`; remove the folder to
-clear it. JAX does not store programs that contain host callbacks (`jax.pure_callback`: the CPU
-host factorization, and Equinox's run-time checks `equinox.error_if`): those are compiled in
-every process.
+clear it. JAX does not store programs that contain host callbacks (`jax.pure_callback`,
+`jax.debug.callback`, `equinox.error_if`). The frame programs that `jaxinterp.Programs` compiles
+for a concrete call hold none: the host factorization is an XLA FFI custom call found by name
+(`jaxinterp.solve._host_solve`), and the run-time checks are a status the program returns
+(`jaxinterp.solve._checks`). Two kinds are still compiled in every process: a batch whose
+checks sit in a `vmap`-ed `lax.while_loop` (CETM's Newton iteration, `CG` solves), which keeps
+`equinox.error_if`, and anything traced under the user's own `jax.jit`.
 """
 
 from __future__ import annotations

@@ -62,3 +62,50 @@ def test_an_explicit_folder_that_cannot_be_made_raises(tmp_path):
         from jaxinterp._cache import use_compilation_cache
 
         use_compilation_cache(blocker / "xla")
+
+
+# A fresh process's frames on a small disk: counts the compilations that JAX's persistent cache
+# did not serve (requests less hits) while the frames are solved, and prints a digest of them.
+FRAMES = """
+import hashlib, sys
+import jax, numpy as np
+jax.config.update("jax_enable_x64", True)
+import jaxinterp as ji
+sys.path.insert(0, {tests!r})
+import meshes
+ji.use_compilation_cache({folder!r})
+REQUESTS = "/jax/compilation_cache/compile_requests_use_cache"
+HITS = "/jax/compilation_cache/cache_hits"
+counts = {{REQUESTS: 0, HITS: 0}}
+def count(event, **kwargs):
+    if event in counts:
+        counts[event] += 1
+jax.monitoring.register_event_listener(count)
+V0, V1, F = meshes.disk_pair()
+for realize in ("lscm", "arap"):
+    interp = ji.Interpolator(V0, V1, F, realize=realize)
+    before = dict(counts)
+    X = np.concatenate([np.asarray(interp(0.3)).ravel(),
+                        np.asarray(interp(np.array([0.2, 0.7]))).ravel()])
+    missed = (counts[REQUESTS] - before[REQUESTS]) - (counts[HITS] - before[HITS])
+    print(realize, missed, hashlib.sha256(X.tobytes()).hexdigest())
+"""
+
+
+def test_a_second_process_compiles_no_frame_program(tmp_path):
+    # The frame programs hold no host callback (the host solve is an FFI custom call, the
+    # run-time checks a returned status), so the cache keeps them: a second process loads
+    # every program of its LSCM and ARAP frames and batches, and its frames are bit for bit
+    # the first one's.
+    code = FRAMES.format(tests=str(pathlib.Path(__file__).parent), folder=str(tmp_path / "xla"))
+    runs = []
+    for _ in range(2):
+        proc = _run(code, {CACHE_ENV: "off"})
+        assert proc.returncode == 0, proc.stderr
+        runs.append(
+            {r: (int(n), digest) for r, n, digest in map(str.split, proc.stdout.split("\n")[:2])}
+        )
+    (cold, warm) = runs
+    assert cold["lscm"][0] > 0 and cold["arap"][0] > 0  # the first process compiled them
+    assert warm["lscm"][0] == 0 and warm["arap"][0] == 0, warm
+    assert warm["lscm"][1] == cold["lscm"][1] and warm["arap"][1] == cold["arap"][1]

@@ -24,7 +24,8 @@ from jaxinterp.realize._lscm import lscm
 from jaxinterp.solve import HostSolver
 from jaxinterp.solve._host_backends import BACKENDS as FACTORS
 from jaxinterp.solve._host_pattern import Pattern
-from jaxinterp.solve._host_solve import assemble
+from jaxinterp.solve._host_solve import assemble, host_spd_solve
+from jaxinterp.solve._interface import PinnedMatrix
 
 BACKENDS = ["qdldl", "cholespy", "scipy"] + (
     ["cholmod"] if importlib.util.find_spec("cvxopt") else []
@@ -310,6 +311,35 @@ def test_a_singular_matrix_is_refused(blob, rng, host):
     weights = np.where(np.any(edges == v, axis=1), 0.0, np.asarray(L.weights))
     with pytest.raises(ValueError, match="Matrix is not positive definite"):
         _host(host, L, conn, False, b, weights=weights)
+
+
+def test_a_refused_factorization_is_a_reported_failure_of_its_frame(blob, rng, host):
+    # Through the compiled solve (the FFI target), the zero pivot of a singular matrix is no
+    # error of the backend: that frame is solved as NaN, the others as usual, and `Cholesky`'s
+    # residual check reports it with its readable error.
+    interp, (L, _) = blob
+    conn = interp.conn
+    rhs = rng.standard_normal((conn.n_vertices, 2))
+    edges = np.asarray(L.edges)
+    v = next(i for i in range(conn.n_vertices) if i not in np.asarray(conn.pins))
+    singular = np.where(np.any(edges == v, axis=1), 0.0, np.asarray(L.weights))
+    chol = ji.Cholesky()  # a new solver: the singular matrix is factored from scratch
+    handle = chol.host_ref.handle
+
+    def frame(w):
+        M = PinnedMatrix(L.edges, w, conn.pins, n=L.n_vertices)
+        return host_spd_solve(M, jnp.asarray(rhs), handle=handle, backend="qdldl")
+
+    x = np.asarray(jax.jit(jax.vmap(frame))(jnp.stack([L.weights, jnp.asarray(singular)])))
+    ref = _host(host, L, conn, False, rhs)
+    np.testing.assert_allclose(x[0], ref, rtol=0, atol=1e-12 * np.max(np.abs(ref)))
+    assert np.all(np.isnan(x[1]))
+
+    def solve(w):
+        return solve_pinned(type(L)(L.edges, w, L.n_vertices), conn.pins, rhs, solver=chol)[0]
+
+    with pytest.raises(jax.errors.JaxRuntimeError, match=r"the sparse direct solve failed \(the"):
+        jax.block_until_ready(jax.jit(solve)(jnp.asarray(singular)))
 
 
 @pytest.mark.parametrize("lscm", [True, False], ids=["lscm-2v", "laplacian"])
