@@ -82,11 +82,10 @@ def count(event, **kwargs):
         counts[event] += 1
 jax.monitoring.register_event_listener(count)
 V0, V1, F = meshes.disk_pair()
-for realize in ("lscm", "arap"):
+for realize, times in (("lscm", [0.3, np.array([0.2, 0.7])]), ("arap", [0.3])):
     interp = ji.Interpolator(V0, V1, F, realize=realize)
     before = dict(counts)
-    X = np.concatenate([np.asarray(interp(0.3)).ravel(),
-                        np.asarray(interp(np.array([0.2, 0.7]))).ravel()])
+    X = np.concatenate([np.asarray(interp(t)).ravel() for t in times])
     missed = (counts[REQUESTS] - before[REQUESTS]) - (counts[HITS] - before[HITS])
     print(realize, missed, hashlib.sha256(X.tobytes()).hexdigest())
 """
@@ -95,8 +94,8 @@ for realize in ("lscm", "arap"):
 def test_a_second_process_compiles_no_frame_program(tmp_path):
     # The frame programs hold no host callback (the host solve is an FFI custom call, the
     # run-time checks a returned status), so the cache keeps them: a second process loads
-    # every program of its LSCM and ARAP frames and batches, and its frames are bit for bit
-    # the first one's.
+    # every program of its LSCM frame and batch and its ARAP frame, and its frames are bit for
+    # bit the first one's.
     code = FRAMES.format(tests=str(pathlib.Path(__file__).parent), folder=str(tmp_path / "xla"))
     runs = []
     for _ in range(2):

@@ -97,6 +97,11 @@ def test_a_solver_failure_is_one_readable_message(pair):
     msg = str(err.value)
     assert msg.startswith("Local/Global ARAP did not converge within max_steps=2")
     assert "frames 0 to 1" in msg and "CpuCallback" not in msg and "Traceback" not in msg
+    # A single frame: the same message (read from the status the program returns).
+    with pytest.raises(eqx.EquinoxRuntimeError) as err:
+        interp(0.3)
+    assert str(err.value).startswith("Local/Global ARAP did not converge within max_steps=2")
+    assert "frames" not in str(err.value) and "CpuCallback" not in str(err.value)
     # Under the user's own `jax.jit` the error comes out of XLA as JAX wraps it: the cause is
     # in it, after JAX's "CpuCallback error" prefix (no code of ours runs in between).
     with pytest.raises(jax.errors.JaxRuntimeError, match="did not converge within max_steps=2"):
