@@ -10,7 +10,8 @@ which partitions the interpolator and hashes its static part on every call).
 It also owns the threads that run the chunks of an eager batch on the CPU
 (`jaxinterp._batching`), and turns a run-time failure into one readable
 `equinox.EquinoxRuntimeError` from the error itself, without running the call again
-(`jaxinterp._runtime_errors`).
+(`jaxinterp._runtime_errors`). Its programs return their run-time checks as a status rather
+than host callbacks (`_compile`), so that JAX's persistent compilation cache can keep them.
 
 Every `Interpolator` uses `Programs.shared()` unless given its own (`programs=`); `clear()`
 drops the compiled programs and stops the threads (they are made again on the next call).

@@ -1,7 +1,11 @@
 """Run-time failures of a compiled call, re-raised as one readable message.
 
-A failed run-time check (`equinox.error_if`: a solver that did not converge, a non-finite frame,
-a traced `t` outside the blend's range) is a host callback that raises; XLA's runtime wraps it
+The programs `jaxinterp.Programs` compiles for a concrete call return their run-time checks as
+a status (`jaxinterp.solve._checks`); a failed one raises `CheckFailed` with the check's message
+after the call, which `readable` passes on (with the frames of a batch). Elsewhere (a batch that
+checkify cannot functionalize, `EQX_ON_ERROR` other than `raise`, `equinox.filter_jit`), a
+failed check (`equinox.error_if`: a solver that did not converge, a non-finite frame, a traced
+`t` outside the blend's range) is a host callback that raises; XLA's runtime wraps it
 in a `jax.errors.JaxRuntimeError` (`INTERNAL: CpuCallback error calling callback: <traceback>`),
 and JAX logs the callback's traceback. `equinox.filter_jit` turns that into an
 `equinox.EquinoxRuntimeError` carrying the check's message; `readable` does the same for the
@@ -32,9 +36,9 @@ except ImportError:  # not a public name of equinox: assume its default
 #: stays inside the program, as equinox handles it there.
 ON_ERROR: str = _EQX_ON_ERROR
 
-#: What a failed run-time check (`equinox.error_if`, a host callback) raises out of a compiled
-#: call: `jax.errors.JaxRuntimeError` and `equinox.EquinoxRuntimeError` are `RuntimeError`s; a
-#: host solver's own `ValueError` may come through as it is. Nothing else is caught (never
+#: What a failed run-time check raises out of a compiled call: `CheckFailed` (a returned
+#: status), `jax.errors.JaxRuntimeError` (a host callback's, or the host solve's FFI error) and
+#: `equinox.EquinoxRuntimeError` are `RuntimeError`s or `ValueError`s. Nothing else is caught (never
 #: `KeyboardInterrupt`, a `BaseException`).
 RUNTIME_ERRORS = (RuntimeError, ValueError)
 
