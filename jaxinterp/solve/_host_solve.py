@@ -88,6 +88,11 @@ def _execute(args: list[np.ndarray], rets: list[np.ndarray]) -> None:
     """The target's body: solves into the result buffer (in the result's dtype)."""
     ints, floats = args
     (out,) = rets
+    if not np.any(ints.reshape(-1, ints.shape[-1])[0, :_HEADER]):
+        # A zero-filled state (optimistix fills the linear operators it keeps with zeros, the
+        # packed structure included): no metric, so the solution is zero, as for zero weights.
+        out[...] = 0
+        return
     handle, options, solve_args = _unpack(ints, floats)
     x = _solver(handle).solve(*solve_args, **options, refused="nan")
     np.copyto(out, np.broadcast_to(x, out.shape), casting="unsafe")
