@@ -10,7 +10,8 @@ which partitions the interpolator and hashes its static part on every call).
 It also owns the threads that run the chunks of an eager batch on the CPU
 (`jaxinterp._batching`), and turns a run-time failure into one readable
 `equinox.EquinoxRuntimeError` from the error itself, without running the call again
-(`jaxinterp._runtime_errors`).
+(`jaxinterp._runtime_errors`). Its programs return their run-time checks as a status rather
+than host callbacks (`_compile`), so that JAX's persistent compilation cache can keep them.
 
 Every `Interpolator` uses `Programs.shared()` unless given its own (`programs=`); `clear()`
 drops the compiled programs and stops the threads (they are made again on the next call).
@@ -24,14 +25,17 @@ from typing import Any, ClassVar
 import equinox as eqx
 import jax
 import numpy as np
+from jax.experimental import checkify
 
 from ._batching import CHUNK_FACES, concatenate, in_chunks
 from ._runtime_errors import (
     CALLBACK_LOG,
+    ON_ERROR,
     RUNTIME_ERRORS,
     QuietCallbackFailure,
     readable,
 )
+from .solve._checks import Checks, recording
 from .solve._host_solve import host_threads
 
 
@@ -203,11 +207,45 @@ class _FrameThreads(concurrent.futures.ThreadPoolExecutor):
 
 
 def _compile(fn: Callable, treedef, dynamic: tuple[bool, ...], static: tuple) -> Callable:
-    """`jax.jit` of `fn` over the array leaves of an interpolator of this structure."""
+    """`jax.jit` of `fn` over the array leaves of an interpolator of this structure.
+
+    Its run-time checks are returned by the program as a status (`jaxinterp.solve._checks`:
+    functionalized by `checkify`, recorded while this program is traced), not host callbacks,
+    so that JAX's persistent compilation cache can keep it; a failed check raises `CheckFailed`
+    with its message after the call. Where checkify cannot functionalize a program (it refuses a
+    `vmap`-ed `while_loop`: the batches of the iterative realizations and solvers), that shape
+    runs a program with `equinox.error_if`, as do all of them in equinox's other
+    `EQX_ON_ERROR` modes (the checks act inside the program)."""
 
     def run(arrays, t):
         a, s = iter(arrays), iter(static)
         leaves = [next(a) if d else next(s) for d in dynamic]
         return fn(jax.tree.unflatten(treedef, leaves), t)
 
-    return jax.jit(run)
+    plain = jax.jit(run)
+    if ON_ERROR != "raise":
+        return plain
+    checks = Checks()
+
+    def recorded(arrays, t):
+        with recording(checks):
+            return run(arrays, t)
+
+    program = jax.jit(checkify.checkify(recorded, errors=checkify.user_checks))
+    refused: set[tuple] = set()  # the argument shapes whose checks checkify refused
+
+    def call(arrays, t):
+        shapes = (np.shape(t), *(x.shape for x in arrays))
+        if shapes not in refused:
+            try:
+                error, out = program(arrays, t)
+            except ValueError as err:  # raised while tracing, before anything ran
+                if "Checkify does not support" not in str(err):
+                    raise
+                refused.add(shapes)
+            else:
+                checks.raise_if_failed(error)
+                return out
+        return plain(arrays, t)
+
+    return call
