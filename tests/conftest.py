@@ -9,10 +9,15 @@ import shutil
 import tempfile
 
 # The tests compile far more than they compute (small meshes): XLA's CPU backend at optimization
-# level 0 compiles the same programs into less optimized machine code about 1.5 times faster
-# (docs/performance.md). Set before JAX starts; the command-line subprocesses inherit it.
+# level 0 compiles the same programs into less optimized machine code about 1.5 times faster, and
+# its element-wise emitters (instead of the MLIR fusion emitters) take about 40 % less compile time
+# again (docs/performance.md). Set before JAX starts; the command-line subprocesses inherit them.
 os.environ["XLA_FLAGS"] = " ".join(
-    [os.environ.get("XLA_FLAGS", ""), "--xla_backend_optimization_level=0"]
+    [
+        os.environ.get("XLA_FLAGS", ""),
+        "--xla_backend_optimization_level=0",
+        "--xla_cpu_use_fusion_emitters=false",
+    ]
 ).strip()
 
 import jax  # noqa: E402
