@@ -2,11 +2,15 @@
 for the command-line runs of the session (in a temporary folder, never the user's), and the
 session-wide interpolators that more than one test file needs (compiled once, not per file)."""
 
+import contextlib
 import functools
+import io
 import os
 import pathlib
 import shutil
+import subprocess
 import tempfile
+from unittest import mock
 
 # The tests compile far more than they compute (small meshes): XLA's CPU backend at optimization
 # level 0 compiles the same programs into less optimized machine code about 1.5 times faster, and
@@ -49,6 +53,34 @@ def data_path(*parts: str) -> pathlib.Path:
     return path
 
 
+def run_cli(*args, cwd) -> subprocess.CompletedProcess:
+    """`jaxinterp ARGS` run in the folder `cwd` through `jaxinterp._cli._main.main`, in this
+    process: its exit status, stdout and stderr, as `subprocess.run` returns them for a process
+    of its own. The run shares this process's compiled programs (no JAX start-up, no compilation
+    of a program compiled before); it runs with JAX's standard dtype promotion, as a process of
+    its own would, and leaves the persistent compilation cache off here (`tests/test_cache.py`
+    checks that the command line switches it on)."""
+    import jax
+
+    from jaxinterp._cli._main import main
+
+    argv = [str(a) for a in args]
+    out, err = io.StringIO(), io.StringIO()
+    here = os.getcwd()
+    try:
+        os.chdir(cwd)
+        with (
+            contextlib.redirect_stdout(out),
+            contextlib.redirect_stderr(err),
+            jax.numpy_dtype_promotion("standard"),
+            mock.patch("jaxinterp._cache.use_compilation_cache"),
+        ):
+            code = main(argv)
+    finally:
+        os.chdir(here)
+    return subprocess.CompletedProcess(argv, code, out.getvalue(), err.getvalue())
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(0)
@@ -76,3 +108,17 @@ def horse_log():
         return interp, interp.solve(jnp.asarray(HORSE_TS))
 
     return build
+
+
+# The test files in decreasing order of their run time (measured on the 2-core machine:
+# docs/performance.md, "The test suite"). `run.sh` runs them with `--dist loadfile
+# --no-loadscope-reorder`: each file on one worker, handed out in this order, so that the longest
+# start first and the two workers finish together (xdist's own order, by number of tests, left
+# the few-test files with subprocesses for the end). Files not listed follow, in collection order.
+LONGEST_FIRST = ()
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: k for k, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: a file's own order

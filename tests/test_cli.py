@@ -1,5 +1,10 @@
-"""Tests of the `jaxinterp` command line, run as a subprocess (`python -m jaxinterp._cli`) on a
-small generated pair (~100 faces, 3 frames, LSCM: each run pays the JAX start-up and compile)."""
+"""Tests of the `jaxinterp` command line on a small generated pair (~100 faces, 3 frames, LSCM).
+
+The runs go through `jaxinterp._cli._main.main` in this process (`conftest.run_cli`), so that
+they share the compiled programs instead of each paying the JAX start-up and compilation; one
+input error runs as a subprocess (`python -m jaxinterp._cli`: the exit status and stderr of a
+process of its own).
+"""
 
 import hashlib
 import json
@@ -10,16 +15,20 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 import jaxinterp as ji
 
 CLI = [sys.executable, "-m", "jaxinterp._cli"]
 
 
-def run(*args, cwd) -> subprocess.CompletedProcess:
+def run_process(*args, cwd) -> subprocess.CompletedProcess:
     return subprocess.run(
         [*CLI, *map(str, args)], cwd=cwd, capture_output=True, text=True, timeout=600
     )
+
+
+run = run_cli  # in this process
 
 
 def error_line(proc: subprocess.CompletedProcess) -> str:
@@ -174,7 +183,8 @@ def test_single_frame(work):
     ids=["missing-source", "missing-target", "malformed", "connectivity", "flipped-target"],
 )
 def test_bad_inputs(work, args, message):
-    proc = run("interpolate", *args, "--out", "never", "--frames", 3, cwd=work)
+    runner = run_process if args[0] == "missing.obj" else run  # one in a process of its own
+    proc = runner("interpolate", *args, "--out", "never", "--frames", 3, cwd=work)
     line = error_line(proc)
     assert message in line
     assert not (work / "never").exists()  # nothing written

@@ -2,10 +2,12 @@
 
 A run is started as a subprocess (`--frames 12 --batch 1`, LSCM on a ~10k-face mesh, so that
 frames come out one by one, ~0.1 s apart), killed with SIGKILL once three frame files exist, and
-resumed with `--resume`. Checks: every frame file present after the kill loads (frames are never
-partially written), the resumed run keeps the complete frames and recomputes the others, its
-frames equal those of an uninterrupted computation (the same interpolator, frame by frame, in this
-process), its report.json covers every frame with the right errors, and no temporary file is left.
+resumed with `--resume` (that run and the others in this process, `conftest.run_cli`, sharing
+the compiled program of the reference below). Checks: every frame file present after the kill
+loads (frames are never partially written), the resumed run keeps the complete frames and
+recomputes the others, its frames equal those of an uninterrupted computation (the same
+interpolator, frame by frame, in this process), its report.json covers every frame with the
+right errors, and no temporary file is left.
 """
 
 import json
@@ -17,6 +19,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 import jaxinterp as ji
 from jaxinterp._cli._run_record import MANIFEST
@@ -27,10 +30,7 @@ ARGS = ["--frames", str(N_FRAMES), "--batch", "1", "--realize", "lscm"]
 ARGS += ["--no-figures", "--no-animation", "--no-progress"]
 
 
-def run(*args, cwd) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [*CLI, *map(str, args)], cwd=cwd, capture_output=True, text=True, timeout=300
-    )
+run = run_cli  # the runs that are not killed: in this process, sharing its compiled programs
 
 
 def frame_files(out: pathlib.Path) -> list[pathlib.Path]:
