@@ -1,9 +1,10 @@
 """Frames sharded over several devices (`interp(ts, devices="all")`) equal the one-device frames.
 
-Run in fresh processes with `XLA_FLAGS=--xla_force_host_platform_device_count=2` (the device count
-is fixed when JAX starts). The host solver's callbacks on several CPU devices deadlock (seen for
-LSCM at 10k faces, and for Local/Global at 2k even with `jax_cpu_enable_async_dispatch` off), so
-the library refuses that combination; the pure-JAX `CG` path is sharded.
+Run in one fresh process with `XLA_FLAGS=--xla_force_host_platform_device_count=2` (the device
+count is fixed when JAX starts), every case in it. The host solver's callbacks on several CPU
+devices deadlock (seen for LSCM at 10k faces, and for Local/Global at 2k even with
+`jax_cpu_enable_async_dispatch` off), so the library refuses that combination; the pure-JAX `CG`
+path is sharded.
 """
 
 import json
@@ -24,53 +25,62 @@ SCRIPT = textwrap.dedent(
     import jaxinterp as ji
 
     assert len(jax.devices()) == 2, jax.devices()
-    mesh = ji.demo_mesh("blob", n_faces=int(sys.argv[3]))
-    V0, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
-    V1 = ji.deform.tutte(V0, F)
-    realize = {
-        "lscm": ji.LSCM(),
-        "arap": ji.LocalGlobal(),
-        "lscm-cg": ji.LSCM(solver=ji.CG(rtol=1e-12)),
-        "arap-cg": ji.LocalGlobal(solver=ji.CG(rtol=1e-13)),
-    }[sys.argv[2]]
-    interp = ji.Interpolator(V0, V1, F, "log", realize)
-    ts = jnp.linspace(0.1, 0.9, 5)  # odd: padded to a multiple of the device count
-    one = interp(ts)
-    try:
-        two = interp(ts, devices="all")
-    except ValueError as err:
-        print("RESULT " + json.dumps({"error": str(err)}))
-        raise SystemExit(0)
-    scale = float(jnp.max(jnp.abs(one)))
-    diff = float(jnp.max(jnp.abs(one - two))) / scale
-    print("RESULT " + json.dumps({"diff": diff, "shape": list(two.shape)}))
+    for case in sys.argv[1:]:
+        name, n_faces = case.split(":")
+        mesh = ji.demo_mesh("blob", n_faces=int(n_faces))
+        V0, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+        V1 = ji.deform.tutte(V0, F)
+        realize = {
+            "lscm": ji.LSCM(),
+            "arap": ji.LocalGlobal(),
+            "lscm-cg": ji.LSCM(solver=ji.CG(rtol=1e-12)),
+            "arap-cg": ji.LocalGlobal(solver=ji.CG(rtol=1e-13)),
+        }[name]
+        interp = ji.Interpolator(V0, V1, F, "log", realize)
+        ts = jnp.linspace(0.1, 0.9, 5)  # odd: padded to a multiple of the device count
+        try:
+            two = interp(ts, devices="all")
+        except ValueError as err:
+            print("RESULT " + json.dumps({"case": case, "error": str(err)}))
+            continue
+        one = interp(ts)
+        scale = float(jnp.max(jnp.abs(one)))
+        diff = float(jnp.max(jnp.abs(one - two))) / scale
+        print("RESULT " + json.dumps({"case": case, "diff": diff, "shape": list(two.shape)}))
     """
 )
 
+CASES = {"lscm-cg": 1_000, "arap-cg": 300, "lscm": 200}
 
-def _run(realize: str, n_faces: int) -> dict:
+
+@pytest.fixture(scope="module")
+def results() -> dict:
+    """`{realize: result}` for every case of `CASES`, from one process with two CPU devices."""
     env = dict(os.environ)
     env["XLA_FLAGS"] = env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
+    cases = [f"{name}:{n}" for name, n in CASES.items()]
     proc = subprocess.run(
-        [sys.executable, "-c", SCRIPT, "", realize, str(n_faces)],
+        [sys.executable, "-c", SCRIPT, *cases],
         env=env,
         capture_output=True,
         text=True,
-        timeout=300,
+        timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
-    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")][-1]
-    return json.loads(line[len("RESULT ") :])
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+    out = [json.loads(line[len("RESULT ") :]) for line in lines]
+    assert [r["case"] for r in out] == cases, proc.stdout
+    return {case.split(":")[0]: r for case, r in zip(cases, out, strict=True)}
 
 
-@pytest.mark.parametrize("realize, n_faces", [("lscm-cg", 1_000), ("arap-cg", 300)])
-def test_sharded_frames_equal_one_device(realize, n_faces):
-    out = _run(realize, n_faces)
+@pytest.mark.parametrize("realize", ["lscm-cg", "arap-cg"])
+def test_sharded_frames_equal_one_device(results, realize):
+    out = results[realize]
     assert "error" not in out, out
     assert out["shape"][0] == 5
     assert out["diff"] <= 1e-9, out
 
 
-def test_host_solver_on_several_cpu_devices_is_refused():
-    out = _run("lscm", 200)
+def test_host_solver_on_several_cpu_devices_is_refused(results):
+    out = results["lscm"]
     assert "deadlocks" in out["error"] and "solver=jaxinterp.CG()" in out["error"]
