@@ -28,8 +28,9 @@ case "$job" in
         .venv/bin/ruff check jaxinterp tests benchmarks notebooks
         .venv/bin/mypy jaxinterp
         # Two or more workers (one per core), each test file on one of them, so that a module's
-        # shared compiled interpolators are compiled once.
-        exec .venv/bin/python -m pytest -n auto --dist loadfile "$@"
+        # shared compiled interpolators are compiled once; the files handed out longest first
+        # (the order of tests/conftest.py's LONGEST_FIRST, not xdist's by number of tests).
+        exec .venv/bin/python -m pytest -n auto --dist loadfile --no-loadscope-reorder "$@"
         ;;
     *)
         echo "usage: bash run.sh demo|test [ARGS...]" >&2

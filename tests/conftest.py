@@ -115,7 +115,41 @@ def horse_log():
 # --no-loadscope-reorder`: each file on one worker, handed out in this order, so that the longest
 # start first and the two workers finish together (xdist's own order, by number of tests, left
 # the few-test files with subprocesses for the end). Files not listed follow, in collection order.
-LONGEST_FIRST = ()
+LONGEST_FIRST = (
+    "test_notebooks.py",
+    "test_memory.py",
+    "test_local_global.py",
+    "test_nothing_silent.py",
+    "test_float32.py",
+    "test_deform_arap.py",
+    "test_interpolate.py",
+    "test_edge_lengths.py",
+    "test_blend.py",
+    "test_cli_resume.py",
+    "test_demo.py",
+    "test_gradient_matrix.py",
+    "test_sharding.py",
+    "test_lscm.py",
+    "test_baxter.py",
+    "test_align.py",
+    "test_cli.py",
+    "test_laplacian.py",
+    "test_properties.py",
+    "test_distortion.py",
+    "test_host_solve.py",
+    "test_cache.py",
+    "test_pose_blend.py",
+    "test_keyframes.py",
+    "test_pose_ik.py",
+    "test_optimistix.py",
+    "test_cetm.py",
+    "test_flatten.py",
+    "test_implicit.py",
+    "test_cli_hostile.py",
+    "test_cli_errors.py",
+    "test_programs.py",
+    "test_cli_animate.py",
+)
 
 
 @pytest.hookimpl(trylast=True)
