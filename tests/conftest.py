@@ -1,6 +1,7 @@
 """Shared test set-up: float64, strict dtype promotion, the named meshes, one compilation cache
-for the command-line runs of the session (in a temporary folder, never the user's), and the
-session-wide interpolators that more than one test file needs (compiled once, not per file)."""
+for the command-line runs of the session (in a temporary folder, never the user's), the
+session-wide interpolators that more than one test file needs (compiled once, not per file),
+`run_cli` (a command-line run in this process), and the order in which the files are run."""
 
 import contextlib
 import functools
@@ -33,7 +34,8 @@ jax.config.update("jax_numpy_dtype_promotion", "strict")
 
 
 def pytest_configure(config):
-    # The CLI subprocesses share compiled programs through it (`jaxinterp._cache`).
+    # The CLI subprocesses' persistent cache (`jaxinterp._cache`): never the user's folder. It
+    # keeps no program with a host callback, so their frame programs are compiled in each.
     config._jaxinterp_cache = tempfile.mkdtemp(prefix="jaxinterp-xla-")
     os.environ["JAXINTERP_CACHE_DIR"] = config._jaxinterp_cache
 
