@@ -118,9 +118,9 @@ def horse_log():
 # start first and the two workers finish together (xdist's own order, by number of tests, left
 # the few-test files with subprocesses for the end). Files not listed follow, in collection order.
 LONGEST_FIRST = (
+    "test_local_global.py",
     "test_notebooks.py",
     "test_memory.py",
-    "test_local_global.py",
     "test_edge_lengths.py",
     "test_nothing_silent.py",
     "test_float32.py",
