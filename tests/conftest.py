@@ -120,12 +120,12 @@ def horse_log():
 LONGEST_FIRST = (
     "test_local_global.py",
     "test_notebooks.py",
+    "test_interpolate.py",
     "test_memory.py",
     "test_edge_lengths.py",
     "test_nothing_silent.py",
     "test_float32.py",
     "test_deform_arap.py",
-    "test_interpolate.py",
     "test_cli_resume.py",
     "test_gradient_matrix.py",
     "test_sharding.py",
