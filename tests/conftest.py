@@ -1,18 +1,28 @@
 """Shared test set-up: float64, strict dtype promotion, the named meshes, one compilation cache
-for the command-line runs of the session (in a temporary folder, never the user's), and the
-session-wide interpolators that more than one test file needs (compiled once, not per file)."""
+for the command-line runs of the session (in a temporary folder, never the user's), the
+session-wide interpolators that more than one test file needs (compiled once, not per file),
+`run_cli` (a command-line run in this process), and the order in which the files are run."""
 
+import contextlib
 import functools
+import io
 import os
 import pathlib
 import shutil
+import subprocess
 import tempfile
+from unittest import mock
 
 # The tests compile far more than they compute (small meshes): XLA's CPU backend at optimization
-# level 0 compiles the same programs into less optimized machine code about 1.5 times faster
-# (docs/performance.md). Set before JAX starts; the command-line subprocesses inherit it.
+# level 0 compiles the same programs into less optimized machine code about 1.5 times faster, and
+# its element-wise emitters (instead of the MLIR fusion emitters) take about 40 % less compile time
+# again (docs/performance.md). Set before JAX starts; the command-line subprocesses inherit them.
 os.environ["XLA_FLAGS"] = " ".join(
-    [os.environ.get("XLA_FLAGS", ""), "--xla_backend_optimization_level=0"]
+    [
+        os.environ.get("XLA_FLAGS", ""),
+        "--xla_backend_optimization_level=0",
+        "--xla_cpu_use_fusion_emitters=false",
+    ]
 ).strip()
 
 import jax  # noqa: E402
@@ -24,7 +34,8 @@ jax.config.update("jax_numpy_dtype_promotion", "strict")
 
 
 def pytest_configure(config):
-    # The CLI subprocesses share compiled programs through it (`jaxinterp._cache`).
+    # The CLI subprocesses' persistent cache (`jaxinterp._cache`): never the user's folder. It
+    # keeps no program with a host callback, so their frame programs are compiled in each.
     config._jaxinterp_cache = tempfile.mkdtemp(prefix="jaxinterp-xla-")
     os.environ["JAXINTERP_CACHE_DIR"] = config._jaxinterp_cache
 
@@ -42,6 +53,34 @@ def data_path(*parts: str) -> pathlib.Path:
     if not path.exists():
         pytest.skip(f"real test data not found at {path} (the shared/ folder is absent)")
     return path
+
+
+def run_cli(*args, cwd) -> subprocess.CompletedProcess:
+    """`jaxinterp ARGS` run in the folder `cwd` through `jaxinterp._cli._main.main`, in this
+    process: its exit status, stdout and stderr, as `subprocess.run` returns them for a process
+    of its own. The run shares this process's compiled programs (no JAX start-up, no compilation
+    of a program compiled before); it runs with JAX's standard dtype promotion, as a process of
+    its own would, and leaves the persistent compilation cache off here (`tests/test_cache.py`
+    checks that the command line switches it on)."""
+    import jax
+
+    from jaxinterp._cli._main import main
+
+    argv = [str(a) for a in args]
+    out, err = io.StringIO(), io.StringIO()
+    here = os.getcwd()
+    try:
+        os.chdir(cwd)
+        with (
+            contextlib.redirect_stdout(out),
+            contextlib.redirect_stderr(err),
+            jax.numpy_dtype_promotion("standard"),
+            mock.patch("jaxinterp._cache.use_compilation_cache"),
+        ):
+            code = main(argv)
+    finally:
+        os.chdir(here)
+    return subprocess.CompletedProcess(argv, code, out.getvalue(), err.getvalue())
 
 
 @pytest.fixture
@@ -71,3 +110,51 @@ def horse_log():
         return interp, interp.solve(jnp.asarray(HORSE_TS))
 
     return build
+
+
+# The test files in decreasing order of their run time (measured on the 2-core machine:
+# docs/performance.md, "The test suite"). `run.sh` runs them with `--dist loadfile
+# --no-loadscope-reorder`: each file on one worker, handed out in this order, so that the longest
+# start first and the two workers finish together (xdist's own order, by number of tests, left
+# the few-test files with subprocesses for the end). Files not listed follow, in collection order.
+LONGEST_FIRST = (
+    "test_local_global.py",
+    "test_notebooks.py",
+    "test_interpolate.py",
+    "test_memory.py",
+    "test_edge_lengths.py",
+    "test_nothing_silent.py",
+    "test_float32.py",
+    "test_deform_arap.py",
+    "test_cli_resume.py",
+    "test_gradient_matrix.py",
+    "test_sharding.py",
+    "test_lscm.py",
+    "test_baxter.py",
+    "test_align.py",
+    "test_cli.py",
+    "test_demo.py",
+    "test_blend.py",
+    "test_laplacian.py",
+    "test_properties.py",
+    "test_distortion.py",
+    "test_host_solve.py",
+    "test_cache.py",
+    "test_pose_blend.py",
+    "test_keyframes.py",
+    "test_pose_ik.py",
+    "test_optimistix.py",
+    "test_cetm.py",
+    "test_flatten.py",
+    "test_implicit.py",
+    "test_cli_hostile.py",
+    "test_cli_errors.py",
+    "test_programs.py",
+    "test_cli_animate.py",
+)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: k for k, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: a file's own order
