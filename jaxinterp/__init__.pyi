@@ -83,6 +83,7 @@ from .solve import (
 
 # frame: the interpolation itself, and the compiled programs kept between processes
 from ._interpolate import Frame as Frame, Interpolator as Interpolator, interpolate as interpolate
+from ._padding import Buckets as Buckets
 from ._programs import Programs as Programs
 from ._cache import use_compilation_cache as use_compilation_cache
 

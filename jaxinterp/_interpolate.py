@@ -28,6 +28,15 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
 from ._memory_check import check_batch, check_build
+from ._padding import (
+    PaddedMesh,
+    pad_connectivity,
+    padded_interpolator,
+    padded_jacobians,
+    pads,
+    to_device,
+    unpadded,
+)
 from ._programs import Programs
 from ._runtime_errors import ON_ERROR, raise_if_interrupted as raise_if_interrupted
 from ._sharding import solve_sharded
@@ -86,7 +95,10 @@ class Interpolator(eqx.Module):
       the check off (`"off"`). `False` skips the check.
     - `programs`: the `jaxinterp.Programs` that compile and run this interpolator's frames;
       default `Programs.shared()`, which interpolators of the same size and options share (one
-      compiled program per batch shape). `interp.programs.clear()` drops them.
+      compiled program per batch shape). `interp.programs.clear()` drops them. Its `padding`
+      (size buckets, on by default) pads the mesh so that meshes of similar size share the
+      programs too (LSCM and Baxter with the built-in alignment rules; `padded` holds the
+      padded connectivity, `None` when the frames run at the mesh's own size).
 
     Calling `interp(t)` gives the frame `(V, 2)` for a scalar `t`, or `(T, V, 2)` for `T` times
     in one batched computation; `interp.solve(t)` also returns the solver statistics. `t`
@@ -115,6 +127,7 @@ class Interpolator(eqx.Module):
     align: AbstractAlignment
     check_memory: bool = eqx.field(static=True)
     programs: Programs = eqx.field(static=True)
+    padded: PaddedMesh | None
 
     def __init__(
         self,
@@ -146,9 +159,14 @@ class Interpolator(eqx.Module):
         self.realization.check(self.conn)
         check_align(align, self.conn.n_vertices)
         self.align = Centroid() if align is None else align
-        self.V0 = jnp.asarray(V0)
-        self.V1 = jnp.asarray(V1)
-        self.J = face_jacobians(self.V0, self.V1, self.conn.F)
+        self.V0, self.V1 = to_device(V0), to_device(V1)
+        buckets = self.programs.padding
+        padding = buckets is not None and pads(self.realization, self.align)
+        self.padded = pad_connectivity(self.conn, buckets) if padding else None
+        if self.padded is None:
+            self.J = face_jacobians(self.V0, self.V1, self.conn.F)
+        else:
+            self.J = padded_jacobians(self.V0, self.V1, np.asarray(F), self.padded)
 
     def __hash__(self) -> int:
         # By identity, so that an interpolator is a valid callable for `jax.jit(interp)` (JAX keys
@@ -219,10 +237,12 @@ class Interpolator(eqx.Module):
                 raise ValueError("sharding over devices needs a 1-D array of times")
             devices = tuple(jax.devices() if devices == "all" else devices)
             return solve_sharded(_frame_or_raise, self, t, devices)
+        run = self if self.padded is None else padded_interpolator(self)
         if is_traced(t):  # under a transformation: traced into the caller's program
-            return self.programs.filtered(_frames)(self, t)
+            frames = self.programs.filtered(_frames)(run, t)
+            return unpadded(frames, self.conn.n_vertices)
         ts = np.asarray(t)
-        frames = self.programs(_frames_eager, self, ts, traced=_frames)
+        frames = unpadded(self.programs(_frames_eager, run, ts, traced=_frames), self.conn.n_vertices)
         _raise_if_not_finite(self.realization, ts, frames)
         return frames
 

@@ -5,7 +5,9 @@ leaves: mesh size, blend, realization options), never on its vertex values, whic
 So interpolators of the same size and options share one program per batch shape: `Programs`
 keeps a `jax.jit` per structure, and dispatches a concrete call through it with the
 interpolator's array leaves, split by one flatten (less work per call than `equinox.filter_jit`,
-which partitions the interpolator and hashes its static part on every call).
+which partitions the interpolator and hashes its static part on every call). With `padding`
+(`jaxinterp._padding.Buckets`), the sizes are those of the mesh's size bucket, so that meshes of
+similar size share the program too.
 
 It also owns the threads that run the chunks of an eager batch on the CPU
 (`jaxinterp._batching`), and turns a run-time failure into one readable
@@ -26,6 +28,7 @@ import jax
 import numpy as np
 
 from ._batching import CHUNK_FACES, concatenate, in_chunks
+from ._padding import Buckets
 from ._runtime_errors import (
     CALLBACK_LOG,
     RUNTIME_ERRORS,
@@ -46,6 +49,12 @@ class Programs:
     - `threads`: threads for the chunks of an eager batch on the CPU; default the host solver's
       thread count (`JAXINTERP_HOST_THREADS`, else the cores), read on first use.
     - `chunk_faces`: faces in the frames of one chunk (`jaxinterp._batching.CHUNK_FACES`).
+    - `padding`: the size buckets (`jaxinterp.Buckets`) that the meshes of the interpolators
+      built with these programs are padded up to, so that meshes of similar size share one
+      compiled program per batch shape (a new mesh of a known bucket compiles nothing); `None`
+      runs every mesh at its own size (one compilation per mesh size). Default `Buckets()`:
+      steps of about 1.26 (`docs/performance.md` measures what a frame costs padded and what a
+      second mesh saves). Realizations that do not declare `pads` are never padded.
 
     Pass one to `Interpolator(..., programs=...)` to keep an interpolator's programs apart from
     the others'; `Programs.shared()` is the one every other interpolator uses.
@@ -55,13 +64,20 @@ class Programs:
     _shared_lock: ClassVar[threading.Lock] = threading.Lock()
 
     def __init__(
-        self, max_size: int = 64, threads: int | None = None, chunk_faces: int = CHUNK_FACES
+        self,
+        max_size: int = 64,
+        threads: int | None = None,
+        chunk_faces: int = CHUNK_FACES,
+        padding: Buckets | None = Buckets(),
     ):
         if int(max_size) < 1:
             raise ValueError(f"max_size must be at least 1, got {max_size}")
         if threads is not None and int(threads) < 1:
             raise ValueError(f"threads must be at least 1, got {threads}")
+        if padding is not None and not isinstance(padding, Buckets):
+            raise ValueError(f"padding must be a jaxinterp.Buckets or None, got {padding!r}")
         self.max_size = int(max_size)
+        self.padding = padding
         self.chunk_faces = int(chunk_faces)
         self._threads = None if threads is None else int(threads)
         self._compiled: dict[Hashable, Callable] = {}
@@ -83,7 +99,10 @@ class Programs:
         return len(self._compiled)
 
     def __repr__(self) -> str:
-        return f"Programs({len(self)} of max_size={self.max_size}, threads={self.threads})"
+        return (
+            f"Programs({len(self)} of max_size={self.max_size}, threads={self.threads},"
+            f" padding={self.padding})"
+        )
 
     @property
     def threads(self) -> int:

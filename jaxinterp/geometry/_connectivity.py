@@ -79,7 +79,8 @@ def from_topology(F: np.ndarray, topo: MeshTopology) -> Connectivity:
     outer = loops[0]
     a, b = outer[0], outer[len(outer) // 2]
     parent = _face_tree(topo.edge_faces, topo.n_faces)
-    as_int = lambda x: jnp.asarray(np.asarray(x, dtype=np.int32))
+    # `device_put`, not `jnp.asarray`: no XLA program per array shape.
+    as_int = lambda x: jax.device_put(np.asarray(x, dtype=np.int32))
     return Connectivity(
         F=as_int(F),
         edges=as_int(topo.edges),

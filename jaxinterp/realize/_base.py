@@ -44,10 +44,14 @@ class AbstractRealization(eqx.Module):
     - `realizes_soup`: True for a realization that reads of the interpolator only `conn`, `V0`
       and the blended soup `soup(t)` (LSCM, Local/Global): it realizes any triangle soup, such
       as the pose blend's (`jaxinterp.PoseBlend`, `Keyframes(spline="bspline")`).
+    - `pads`: True for a realization whose frame is unchanged (to rounding) on a padded mesh
+      (`jaxinterp.realize._padded`), so that meshes of one size bucket share its compiled
+      program (`jaxinterp.Programs(padding=...)`); False keeps every mesh at its own size.
     """
 
     blends_edge_lengths: ClassVar[bool] = False
     realizes_soup: ClassVar[bool] = False
+    pads: ClassVar[bool] = False
     #: The strings that name this realization in `Interpolator(realize=...)` and the CLI's
     #: `--realize` (with the options `from_name(name)` gives); empty for an unnamed one.
     names: ClassVar[tuple[str, ...]] = ()

@@ -21,10 +21,11 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
 from ..blend._blend import Blend, blend_jacobians
-from ..geometry._laplacian import cotangents, edge_laplacian, poisson_rhs, poisson_solve
+from ..geometry._laplacian import edge_laplacian, poisson_rhs, solve_pinned
 from ..solve._linear_solve import LinearSolver, default_solver
 from ..solve._memory import MODELS, MemoryModel
 from ._base import AbstractRealization
+from ._padded import cotangents_of_faces, pinned_with_held
 
 
 def _wrap(x: Array) -> Array:
@@ -68,6 +69,7 @@ class Baxter(AbstractRealization):
     """
 
     names: ClassVar[tuple[str, ...]] = ("baxter",)
+    pads: ClassVar[bool] = True
 
     solver: LinearSolver = eqx.field(default_factory=default_solver)
 
@@ -86,8 +88,11 @@ class Baxter(AbstractRealization):
         Jt = polar_blend(J, theta, t, interp.blend)
         P0 = interp.V0[conn.F]
         P0 = P0 - P0[:, :1]
-        cot = cotangents(P0)
+        cot = cotangents_of_faces(P0, conn.F)  # 0 on padded faces
         L = edge_laplacian(cot, conn.face_edges, conn.edges, conn.n_vertices)
         b = poisson_rhs(Jt, P0, cot, conn.F, conn.n_vertices)
-        X, stats = poisson_solve(L, b, conn.pins[0], interp.V0, self.solver)
+        # `L x = b` with `pins[0]` held at 0 (the translation gauge) and any padded vertex held.
+        pinned = pinned_with_held(conn.pins, 1)
+        x0 = interp.V0 - interp.V0[conn.pins[0]]
+        X, stats = solve_pinned(L, pinned, b, x0=x0, solver=self.solver)
         return X, {"cg_steps": stats.steps, "converged": stats.converged}

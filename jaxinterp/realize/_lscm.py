@@ -24,7 +24,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
 from ..geometry._connectivity import Connectivity
-from ..geometry._laplacian import EdgeLaplacian, corner_laplacian
+from ..geometry._laplacian import EdgeLaplacian, edge_laplacian
 from ..geometry._soup import triangle_areas
 from ..solve._linear_solve import (
     CG,
@@ -37,6 +37,7 @@ from ..solve._linear_solve import (
 from ..solve._memory import MODELS, MemoryModel
 from ._align import normalize_area
 from ._base import AbstractRealization
+from ._padded import cotangents_of_faces
 
 
 def boundary_area(u: Float[Array, "V 2"], conn: Connectivity) -> Float[Array, ""]:
@@ -62,8 +63,8 @@ def _hessian_mv(u: Float[Array, "V 2"], L: EdgeLaplacian, conn: Connectivity) ->
 def lscm(
     L: EdgeLaplacian,
     conn: Connectivity,
-    pins: Int[Array, " 2"],
-    pin_positions: Float[Array, "2 2"],
+    pins: Int[Array, " P"],
+    pin_positions: Float[Array, "P 2"],
     *,
     x0: Float[Array, "V 2"] | None = None,
     solver: LinearSolver = CG(),
@@ -77,7 +78,8 @@ def lscm(
 
     - `L`: the Laplacian (the corner Laplacian `Delta_cor` of a soup, or a cotan Laplacian).
     - `conn`: the mesh connectivity (for the boundary loops).
-    - `pins`: two distinct vertex indices; `pin_positions` `(2, 2)` their positions.
+    - `pins`: two distinct vertex indices, then any vertices held in place (the padded vertices
+      of a padded mesh, `jaxinterp.realize._padded`); `pin_positions` `(P, 2)` their positions.
     - `x0`: warm start (CG only); `solver`: `jaxinterp.CG` or `jaxinterp.Cholesky`.
 
     **Returns:** `(u, stats)`, `u` of shape `(V, 2)`. The result is exact up to a similarity
@@ -120,6 +122,7 @@ class LSCM(AbstractRealization):
 
     names: ClassVar[tuple[str, ...]] = ("lscm",)
     realizes_soup: ClassVar[bool] = True
+    pads: ClassVar[bool] = True
 
     solver: LinearSolver = eqx.field(default_factory=default_solver)
 
@@ -133,7 +136,8 @@ class LSCM(AbstractRealization):
     def __call__(self, interp, t):
         P = interp.soup(t)
         conn = interp.conn
-        L = corner_laplacian(P, conn)
+        # The corner Laplacian (Sec. 6.1.1), with zero weights on padded faces.
+        L = edge_laplacian(cotangents_of_faces(P, conn.F), conn.face_edges, conn.edges, conn.n_vertices)
         X, stats = lscm(L, conn, conn.pins, interp.V0[conn.pins], x0=interp.V0, solver=self.solver)
         X = normalize_area(X, conn.F, jnp.sum(triangle_areas(P)))
         return X, {
