@@ -6,9 +6,9 @@ For each size, in a fresh process (nothing compiled yet), with a pair `ji.demo_m
 N)` -> its Tutte embedding and a second pair of a different size in the same bucket (the
 smallest `N' > N` whose padded sizes are the first's):
 
-- `first A`: after a warm-up on a 100-face pair, the first frame of the first pair (compilation included), padded and unpadded
-  (`ji.Programs()` and `ji.Programs(padding=None)`), with the backend compilations counted
-  through `jax.monitoring`;
+- `first A`: after a warm-up on a 100-face pair, the first frame of the first pair
+  (compilation included), padded and unpadded (`ji.Programs()` and
+  `ji.Programs(padding=None)`), with the backend compilations counted through `jax.monitoring`;
 - `steady`: the median frame time over 15 distinct `t` (each a new factorization), padded and
   unpadded calls interleaved, in the same run;
 - `first B`: the first frame of the second pair (construction included): padded, it reuses

@@ -162,7 +162,7 @@ class Interpolator(eqx.Module):
         self.V0, self.V1 = to_device(V0), to_device(V1)
         buckets = self.programs.padding
         padding = buckets is not None and pads(self.realization, self.align)
-        self.padded = pad_connectivity(self.conn, buckets) if padding else None
+        self.padded = pad_connectivity(self.conn, buckets) if buckets and padding else None
         if self.padded is None:
             self.J = face_jacobians(self.V0, self.V1, self.conn.F)
         else:
@@ -237,12 +237,19 @@ class Interpolator(eqx.Module):
                 raise ValueError("sharding over devices needs a 1-D array of times")
             devices = tuple(jax.devices() if devices == "all" else devices)
             return solve_sharded(_frame_or_raise, self, t, devices)
-        run = self if self.padded is None else padded_interpolator(self)
+        if self.padded is None:
+            run = self
+        elif any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(self)):
+            run = padded_interpolator(self)
+        else:  # padded once, kept by the programs while this interpolator lives
+            run = self.programs.padded(self, padded_interpolator)
         if is_traced(t):  # under a transformation: traced into the caller's program
             frames = self.programs.filtered(_frames)(run, t)
             return unpadded(frames, self.conn.n_vertices)
         ts = np.asarray(t)
-        frames = unpadded(self.programs(_frames_eager, run, ts, traced=_frames), self.conn.n_vertices)
+        frames = unpadded(
+            self.programs(_frames_eager, run, ts, traced=_frames), self.conn.n_vertices
+        )
         _raise_if_not_finite(self.realization, ts, frames)
         return frames
 

@@ -134,9 +134,9 @@ def _rows(x: Any, n: int, row: int | None) -> Any:
     if isinstance(x, jax.core.Tracer):
         fill = jnp.eye(2, dtype=x.dtype) if row is None else jax.lax.stop_gradient(x[row])
         return jnp.concatenate([x, jnp.broadcast_to(fill, (extra,) + x.shape[1:])])
-    x = np.asarray(x)
-    fill = np.eye(2, dtype=x.dtype) if row is None else x[row]
-    return jax.device_put(np.concatenate([x, np.broadcast_to(fill, (extra,) + x.shape[1:])]))
+    rows = np.asarray(x)
+    block = np.eye(2, dtype=rows.dtype) if row is None else rows[row]
+    return jax.device_put(np.concatenate([rows, np.broadcast_to(block, (extra,) + x.shape[1:])]))
 
 
 def to_device(x: Any) -> Any:
@@ -152,7 +152,9 @@ def padded_jacobians(V0: Any, V1: Any, F: np.ndarray, mesh: PaddedMesh) -> Any:
     n_f = F.shape[0]
     F = np.concatenate([F, np.repeat(F[:1], mesh.conn.n_faces - n_f, axis=0)])
     J = face_jacobians(
-        _rows(V0, mesh.conn.n_vertices, mesh.anchor), _rows(V1, mesh.conn.n_vertices, mesh.anchor), F
+        _rows(V0, mesh.conn.n_vertices, mesh.anchor),
+        _rows(V1, mesh.conn.n_vertices, mesh.anchor),
+        F,
     )
     if isinstance(J, jax.core.Tracer):
         return J[:n_f]

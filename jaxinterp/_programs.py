@@ -20,6 +20,7 @@ drops the compiled programs and stops the threads (they are made again on the ne
 
 import concurrent.futures
 import threading
+import weakref
 from collections.abc import Callable, Hashable
 from typing import Any, ClassVar
 
@@ -82,6 +83,7 @@ class Programs:
         self._threads = None if threads is None else int(threads)
         self._compiled: dict[Hashable, Callable] = {}
         self._filtered: dict[Callable, Callable] = {}
+        self._padded: dict[int, tuple[weakref.ref, Any]] = {}
         self._pool: concurrent.futures.ThreadPoolExecutor | None = None
         self._lock = threading.Lock()
         self._join = jax.jit(concatenate, static_argnums=1)
@@ -115,6 +117,7 @@ class Programs:
         with self._lock:
             self._compiled.clear()
             self._filtered.clear()
+            self._padded.clear()
             pool, self._pool = self._pool, None
         self._join = jax.jit(concatenate, static_argnums=1)
         if pool is not None:
@@ -127,6 +130,20 @@ class Programs:
                     max_workers=self.threads, thread_name_prefix="jaxinterp-frames"
                 )
             return self._pool
+
+    def padded(self, interp: Any, pad: Callable[[Any], Any]) -> Any:
+        """`pad(interp)`: a concrete interpolator on its padded mesh (`jaxinterp._padding`),
+        made on its first call and kept while `interp` lives (an interpolator is immutable), so
+        that a call does not pad its arrays again."""
+        key = id(interp)
+        entry = self._padded.get(key)
+        if entry is not None and entry[0]() is interp:
+            return entry[1]
+        run = pad(interp)
+        forget = lambda _, key=key, padded=self._padded: padded.pop(key, None)
+        with self._lock:
+            self._padded[key] = (weakref.ref(interp, forget), run)
+        return run
 
     def filtered(self, fn: Callable) -> Callable:
         """`equinox.filter_jit(fn)`, kept: the path of calls under a transformation (where it

@@ -8,7 +8,6 @@ every mesh compile anew): the same compiled frame function serves every mesh of 
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 import numpy as np
 import scipy.sparse
 import scipy.sparse.csgraph

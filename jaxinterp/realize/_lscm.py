@@ -137,7 +137,9 @@ class LSCM(AbstractRealization):
         P = interp.soup(t)
         conn = interp.conn
         # The corner Laplacian (Sec. 6.1.1), with zero weights on padded faces.
-        L = edge_laplacian(cotangents_of_faces(P, conn.F), conn.face_edges, conn.edges, conn.n_vertices)
+        L = edge_laplacian(
+            cotangents_of_faces(P, conn.F), conn.face_edges, conn.edges, conn.n_vertices
+        )
         X, stats = lscm(L, conn, conn.pins, interp.V0[conn.pins], x0=interp.V0, solver=self.solver)
         X = normalize_area(X, conn.F, jnp.sum(triangle_areas(P)))
         return X, {
