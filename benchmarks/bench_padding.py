@@ -9,8 +9,9 @@ smallest `N' > N` whose padded sizes are the first's):
 - `first A`: after a warm-up on a 100-face pair, the first frame of the first pair
   (compilation included), padded and unpadded (`ji.Programs()` and
   `ji.Programs(padding=None)`), with the backend compilations counted through `jax.monitoring`;
-- `steady`: the median frame time over 15 distinct `t` (each a new factorization), padded and
-  unpadded calls interleaved, in the same run;
+- `steady`: the median frame time over 31 distinct `t` (each a new factorization), padded and
+  unpadded calls interleaved, in the same run: wall time and the process's CPU time (all
+  threads; steadier than wall time on a loaded machine);
 - `first B`: the first frame of the second pair (construction included): padded, it reuses
   the program of the first (no backend compilation); unpadded, it compiles again.
 """
@@ -74,13 +75,16 @@ def _worker(n_faces: int, realize: str) -> dict:
         rows[f"first A {name} s"] = time.perf_counter() - tic
         rows[f"first A {name} compiles"] = len(compiles)
     steady: dict[str, list[float]] = {name: [] for name in interps}
-    for t in np.linspace(0.05, 0.95, 15):
+    cpu: dict[str, list[float]] = {name: [] for name in interps}
+    for t in np.linspace(0.05, 0.95, 31):
         for name, interp in interps.items():
-            tic = time.perf_counter()
+            tic, tic_cpu = time.perf_counter(), time.process_time()
             jax.block_until_ready(interp(float(t)))
             steady[name].append(time.perf_counter() - tic)
-    for name, times in steady.items():
-        rows[f"steady {name} ms"] = 1e3 * statistics.median(times)
+            cpu[name].append(time.process_time() - tic_cpu)
+    for name in interps:
+        rows[f"steady {name} ms"] = 1e3 * statistics.median(steady[name])
+        rows[f"steady {name} cpu ms"] = 1e3 * statistics.median(cpu[name])
     if B is not None:
         for name, progs in programs.items():
             compiles.clear()
