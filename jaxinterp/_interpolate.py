@@ -161,7 +161,9 @@ class Interpolator(eqx.Module):
         self.align = Centroid() if align is None else align
         self.V0, self.V1 = to_device(V0), to_device(V1)
         buckets = self.programs.padding
-        padding = buckets is not None and pads(self.realization, self.align)
+        # Not inside the caller's `jax.jit` (the connectivity is traced there): the frame is
+        # traced into the caller's program, which padding would only enlarge.
+        padding = pads(self.realization, self.align) and not is_traced(*jax.tree.leaves(self.conn))
         self.padded = pad_connectivity(self.conn, buckets) if buckets and padding else None
         if self.padded is None:
             self.J = face_jacobians(self.V0, self.V1, self.conn.F)
