@@ -110,7 +110,11 @@ def pad_connectivity(conn: Connectivity, buckets: Buckets) -> PaddedMesh:
     held = Vb - buckets.below(n_v) - 1  # the most padded vertices a mesh of this bucket has
     pad = lambda x, n, value: np.concatenate([x, np.full((n - x.shape[0],) + x.shape[1:], value)])
     pinned = np.concatenate([pins[:2], np.arange(n_v, Vb, dtype=np.int32)])
-    as_jax = lambda x: jax.device_put(ints(x))  # no XLA program per shape
+
+    def as_jax(x):  # no XLA program per shape; concrete even inside a trace
+        with jax.ensure_compile_time_eval():
+            return jax.device_put(ints(x))
+
     padded = Connectivity(
         F=as_jax(pad(F, Fb, a)),
         edges=as_jax(pad(edges, Eb, a)),
@@ -138,7 +142,10 @@ def _rows(x: Any, n: int, row: int | None) -> Any:
         return jnp.concatenate([x, jnp.broadcast_to(fill, (extra,) + x.shape[1:])])
     rows = np.asarray(x)
     block = np.eye(2, dtype=rows.dtype) if row is None else rows[row]
-    return jax.device_put(np.concatenate([rows, np.broadcast_to(block, (extra,) + x.shape[1:])]))
+    with jax.ensure_compile_time_eval():  # a concrete array even inside a trace (it is kept)
+        return jax.device_put(
+            np.concatenate([rows, np.broadcast_to(block, (extra,) + x.shape[1:])])
+        )
 
 
 def to_device(x: Any) -> Any:
