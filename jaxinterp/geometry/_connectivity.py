@@ -8,7 +8,6 @@ every mesh compile anew): the same compiled frame function serves every mesh of 
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 import numpy as np
 import scipy.sparse
 import scipy.sparse.csgraph
@@ -79,7 +78,8 @@ def from_topology(F: np.ndarray, topo: MeshTopology) -> Connectivity:
     outer = loops[0]
     a, b = outer[0], outer[len(outer) // 2]
     parent = _face_tree(topo.edge_faces, topo.n_faces)
-    as_int = lambda x: jnp.asarray(np.asarray(x, dtype=np.int32))
+    # `device_put`, not `jnp.asarray`: no XLA program per array shape.
+    as_int = lambda x: jax.device_put(np.asarray(x, dtype=np.int32))
     return Connectivity(
         F=as_int(F),
         edges=as_int(topo.edges),
