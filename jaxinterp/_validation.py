@@ -2,8 +2,9 @@ r"""The checks around a frame: the inputs of `Interpolator(...)` and of its call
 is solved, and the range of `t` over which the blend extrapolates.
 
 Static problems (a `t` that is not a finite real scalar or 1-D array, a concrete `t` outside
-`Interpolator.t_range()`, anchors out of range, float32 where a realization cannot reach its
-tolerances) raise `ValueError` at call time naming the argument, the value and the allowed range.
+`Interpolator.t_range()`, anchors out of range, float32 where a realization cannot serve it:
+`AbstractRealization.float32_limit`) raise `ValueError` at call time naming the argument, the
+value and the allowed range.
 What can only be known at run time (a traced pose with a flipped face, a traced `t` outside the
 range) is attached to the computation with `equinox.error_if`.
 
@@ -11,7 +12,6 @@ The range itself is the blend's (`jaxinterp.blend._extrapolation`), measured on 
 in working units (`jaxinterp._working`).
 """
 
-import warnings
 from typing import Any
 
 import equinox as eqx
@@ -39,24 +39,19 @@ def is_traced(*xs) -> bool:
 
 
 def check_precision(realize: AbstractRealization) -> None:
-    """Refuses, or warns about, float32 (JAX without `jax_enable_x64`) for the realizations that
-    do not support it yet (`AbstractRealization.supports_float32`: LSCM and Baxter with the host
-    solver do): with the host solver their iterations cannot reach their float64 tolerances
-    (`ValueError` naming the realization), and other solves lose digits (`UserWarning`)."""
+    """Refuses float32 (JAX without `jax_enable_x64`) for a realization that cannot serve it
+    (`AbstractRealization.supports_float32()` False): `ValueError` naming the realization, the
+    measured reason (`float32_limit()`) and how to enable float64. Those that can keep their
+    frames within 1e-4 of the float64 frame and their gradients within 1e-3
+    (`tests/test_float32.py`)."""
     if jax.config.read("jax_enable_x64") or realize.supports_float32():
         return
-    solvers = realize.solvers()
     name = type(realize).__name__
-    if any(s.on_host for s in solvers):
-        raise ValueError(
-            f"float32 is not supported by realize={name} with the host solver"
-            " (jaxinterp.Cholesky, the CPU default; its solves fail in float32): " + _X64_HINT
-        )
-    warnings.warn(
-        f"float32: realize={name} runs in float32, which jaxinterp does not support yet (frames"
-        " lose digits: BFF's frame at t = 0 is about 1e-3 off the source); " + _X64_HINT,
-        UserWarning,
-        stacklevel=3,
+    mode = getattr(realize, "mode", None)
+    if isinstance(mode, str):
+        name += f"(mode={mode!r})"
+    raise ValueError(
+        f"float32 is not supported by realize={name}: {realize.float32_limit()}; " + _X64_HINT
     )
 
 

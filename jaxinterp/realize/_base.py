@@ -16,6 +16,15 @@ from jaxtyping import Array, Float
 from ..solve._linear_solve import LinearSolver
 from ..solve._memory import MemoryModel
 
+#: Why `jaxinterp.CG` cannot serve float32 (`AbstractRealization.float32_limit`).
+CG_FLOAT32_LIMIT = (
+    "with jaxinterp.CG as its solver, the conjugate gradients run in float32, where their"
+    " residual does not fall below a few 1e-6 relative to the right-hand side (their float64"
+    " tolerances, 1e-10 and 1e-12, are never reached), and a frame stopped there is more than"
+    " 1e-4 of its size off the float64 frame; pass solver=jaxinterp.Cholesky() (factored and"
+    " solved in float64 on the host whatever the dtype)"
+)
+
 
 class AbstractRealization(eqx.Module):
     """Base class of realizations; see the module docstring.
@@ -81,9 +90,18 @@ class AbstractRealization(eqx.Module):
 
     def supports_float32(self) -> bool:
         """Whether this realization, with its options, gives float32 frames within `1e-4` of the
-        float64 frame (relative to the bounding-box diagonal; `tests/test_float32.py`). Where
-        not, an interpolator built without `jax_enable_x64` refuses or warns."""
+        float64 frame (relative to the bounding-box diagonal) and gradients within `1e-3`
+        (`tests/test_float32.py`). Where not, an interpolator built without `jax_enable_x64`
+        raises `ValueError` with `float32_limit()` as the reason."""
         return False
+
+    def float32_limit(self) -> str:
+        """Why this realization, with its options, cannot serve float32 (read for the refusal's
+        message when `supports_float32()` is False): by default the conjugate-gradient reason
+        when one of its solvers is `jaxinterp.CG`, else that it does not declare support."""
+        if any(not s.on_host for s in self.solvers()):
+            return CG_FLOAT32_LIMIT
+        return "it does not declare float32 support (AbstractRealization.supports_float32)"
 
 
 def _subclasses(cls: type[AbstractRealization]) -> list[type[AbstractRealization]]:

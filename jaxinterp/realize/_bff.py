@@ -168,6 +168,10 @@ class BFF(AbstractRealization):
     def memory_model(self) -> MemoryModel:
         return MODELS["bff"]
 
+    def supports_float32(self) -> bool:
+        # Two direct solves, factored and solved in float64 on the host whatever the dtype.
+        return self.solver.on_host
+
     def check(self, conn: Connectivity) -> None:
         """Raises `ValueError` unless the mesh has exactly one boundary loop."""
         nb, no = conn.boundary.shape[0], conn.outer_loop.shape[0]

@@ -20,7 +20,10 @@ caught by the line search, not by a NaN.
 `newton_solver` (the host Cholesky on the CPU; an inexact Newton step by CG elsewhere), then
 backtracks `s = 1, 1/2, ...` until Armijo's condition `E(u + s d) <= E(u) + c s g.d` holds (with
 an allowance of a few ulps of the energy's magnitude, which is what decides near the optimum). It
-stops when the largest interior angle defect is below `atol` (radians).
+stops when the largest interior angle defect is below `atol` (radians): by default `1e-10` in
+float64 and `128 eps` (1.5e-5) in float32, whose angle sums (of up to a dozen corner angles
+near 1) carry a rounding error of a few `eps` each, a few `1e-6` rad in all
+(`ATOL_FLOAT64`, `ATOL_EPS`).
 
 **Gradients.** The loop runs on `stop_gradient` inputs; its result `u*` is refined by one more
 exact Newton step, `u = u* - H^{-1} g(u*, l)`. The derivative is the implicit function theorem's
@@ -61,11 +64,15 @@ from ..geometry._intrinsic import (
 from ..geometry._laplacian import EdgeLaplacian, solve_pinned
 from ..solve._linear_solve import CG, Cholesky, LinearSolver, tight_solver
 from ..solve._memory import MODELS, MemoryModel
-from ..solve._options import check_integer, check_tolerance
+from ..solve._options import check_integer, check_optional_tolerance, dtype_tolerance
 from ._align import normalize_area
 from ._base import AbstractRealization
 from ._bff import angle_solver, interior_mask
 from ._lscm import lscm
+
+#: Newton's default `atol` in float64, and in lower precision the multiple of `eps` it is raised
+#: to: the angle defects of an exactly flat mesh are a few `1e-6` rad in float32.
+ATOL_FLOAT64, ATOL_EPS = 1e-10, 128.0
 
 
 def _bernoulli(n: int) -> list[Fraction]:
@@ -256,7 +263,7 @@ def cetm_scale_factors(
     ell: Float[Array, " E"],
     conn: Connectivity,
     *,
-    atol: float = 1e-10,
+    atol: float | None = None,
     max_steps: int = 50,
     newton_solver: LinearSolver = CG(rtol=1e-8, throw=False),
     solver: LinearSolver = CG(rtol=1e-12),
@@ -264,7 +271,8 @@ def cetm_scale_factors(
 ) -> tuple[Float[Array, " V"], dict[str, Array]]:
     """The flattening scale factors `u` (`u = 0` on the boundary) of the edge lengths `ell`, with
     implicit-function-theorem derivatives of every order (module docstring). Returns
-    `(u, stats)`."""
+    `(u, stats)`. `atol=None`: the default of `ell`'s dtype (`ATOL_FLOAT64`, `ATOL_EPS`)."""
+    atol = dtype_tolerance(atol, ell.dtype, float64=ATOL_FLOAT64, eps_multiple=ATOL_EPS)
     newton_options = dict(atol=atol, max_steps=max_steps, newton_solver=newton_solver)
     u, stats = _flat_scale_factors(
         ell, conn, newton_options=newton_options, solver=angle_solver(solver)
@@ -277,6 +285,14 @@ def cetm_scale_factors(
             "within max_steps, or the line search failed); raise max_steps or loosen atol",
         )
     return u, stats
+
+
+def _concrete_float(value) -> float:
+    """`float(value)`, or `inf` for an array under a trace (not checked then)."""
+    try:
+        return float(value)
+    except (TypeError, jax.errors.ConcretizationTypeError):
+        return math.inf
 
 
 def _newton_default() -> LinearSolver:
@@ -292,7 +308,8 @@ class CETM(AbstractRealization):
 
     **Arguments:**
 
-    - `atol`: stop Newton when every interior angle defect is below it (radians).
+    - `atol`: stop Newton when every interior angle defect is below it (radians); `None` (the
+      default): 1e-10 in float64, `128 eps` (1.5e-5) in float32 (module docstring).
     - `max_steps`: Newton's iteration cap.
     - `newton_solver`: the linear solver of the Newton steps: `jaxinterp.Cholesky` on the CPU,
       else an inexact `CG(rtol=1e-8, throw=False)` (the line search copes).
@@ -312,18 +329,35 @@ class CETM(AbstractRealization):
     names: ClassVar[tuple[str, ...]] = ("cetm",)
 
     blends_edge_lengths: ClassVar[bool] = True
-    atol: float = 1e-10
+    atol: float | None = None
     max_steps: int = eqx.field(static=True, default=50)
     newton_solver: LinearSolver = eqx.field(default_factory=_newton_default)
     solver: LinearSolver = eqx.field(default_factory=tight_solver)
     throw: bool = eqx.field(static=True, default=True)
 
     def __check_init__(self):
-        check_tolerance("CETM", "atol", self.atol)
+        check_optional_tolerance("CETM", "atol", self.atol)
         check_integer("CETM", "max_steps", self.max_steps, 1)
 
     def memory_model(self) -> MemoryModel:
         return MODELS["cetm"]
+
+    def supports_float32(self) -> bool:
+        # Newton's and the layout's solves on the host (float64 whatever the dtype), and an
+        # `atol` above float32's rounding of the angle sums.
+        return self.float32_limit() == ""
+
+    def float32_limit(self) -> str:
+        if any(not s.on_host for s in self.solvers()):
+            return super().float32_limit()
+        floor = ATOL_EPS * float(jnp.finfo(jnp.float32).eps)
+        if self.atol is not None and _concrete_float(self.atol) < floor:
+            return (
+                f"atol={self.atol} (radians) is below what Newton reaches in float32, whose angle"
+                f" sums carry a rounding error of a few 1e-6: pass atol=None (its float32"
+                f" default, 128 eps = {floor:.2g}) or a larger value"
+            )
+        return ""
 
     def __call__(self, interp, t):
         conn = interp.conn

@@ -42,6 +42,7 @@ from typing import ClassVar, Literal
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float
 
@@ -60,7 +61,7 @@ from ..solve._fixed_point import Anderson, FixedPointIteration, solve_fixed_poin
 from ..solve._implicit import StationaryProblem, stationary_point
 from ..solve._linear_solve import LinearSolver, tight_solver
 from ..solve._memory import MODELS, MemoryModel
-from ..solve._options import check_integer, check_tolerance
+from ..solve._options import check_integer, check_optional_tolerance, dtype_tolerance
 from ._align import normalize_area
 from ._base import AbstractRealization
 from ._lscm import lscm
@@ -94,6 +95,14 @@ def local_global_energy(
     return jnp.sum(A * (s1 / s2 + s2 / s1) * (jnp.sqrt(jnp.abs(s1 * s2)) - 1) ** 2)
 
 
+def _concrete_below(value, floor: float) -> bool:
+    """Whether `value` is a concrete number below `floor` (an array under a trace is not)."""
+    try:
+        return float(value) < floor
+    except (TypeError, jax.errors.ConcretizationTypeError):
+        return False
+
+
 def _fix_gauge(X: Array, ref: Array, w: Array) -> Array:
     """Removes the `w`-weighted mean and the best-fit rotation relative to `ref` (centered)."""
     X = X - jnp.sum(w[:, None] * X, axis=0) / jnp.sum(w)
@@ -109,6 +118,19 @@ def _rotation_about(X: Array, pin: Array) -> Array:
     D = X - X[pin]
     return jnp.stack([-D[:, 1], D[:, 0]], axis=1)
 
+
+#: The default `rtol` and `adjoint_rtol` in float64, and in lower precision the multiple of `eps`
+#: they are raised to (`LocalGlobal.tolerances`).
+RTOL_FLOAT64, RTOL_EPS = 1e-9, 8.0
+
+#: Why AEAP cannot serve float32 (`LocalGlobal.float32_limit`), as measured.
+AEAP_FLOAT32_LIMIT = (
+    "AEAP's fixed points are not isolated (see jaxinterp.realize._local_global), so its frame is"
+    " the member of a family the iteration reaches, and float32's rounding changes the path:"
+    " on a 300-face mesh its frames were 4e-4 to 6e-4 of the bounding-box diagonal off the"
+    " float64 frames (the bar is 1e-4), at every tolerance float32 can reach, accelerated or"
+    " not (float64 itself moves by 5e-4 between rtol 1e-6 and 1e-9)"
+)
 
 AEAP_NOT_DIFFERENTIABLE = (
     "realize='aeap' (Local/Global AEAP) has no derivative: its energy (Eq. 21) vanishes on "
@@ -157,9 +179,11 @@ class LocalGlobal(AbstractRealization):
     - `mode`: `"arap"` (Eq. 18-19) or `"aeap"` (Eq. 20-21).
     - `rtol`: stop when an iteration moves no vertex by more than `rtol` times the frame's size
       (its largest coordinate about its centroid). Local/Global converges slowly along soft
-      modes, so the frame's error can be far larger than the last step: the default 1e-9 keeps
-      finite differences of frames consistent with the implicit gradient on real meshes (1e-7
-      is too loose for that).
+      modes, so the frame's error can be far larger than the last step: the float64 default
+      1e-9 keeps finite differences of frames consistent with the implicit gradient on real
+      meshes (1e-7 is too loose for that). `None` (the default): 1e-9 in float64, `8 eps`
+      (9.5e-7) in float32, where a step does not fall below a few roundings of the frame
+      (`tolerances`).
     - `max_steps`: the iteration cap. Not converging within it is reported in the frame's
       statistics (`"converged"`), and raised at run time when `throw`.
     - `accelerate`: Anderson acceleration (safeguarded, so the energy still never rises) when
@@ -175,7 +199,8 @@ class LocalGlobal(AbstractRealization):
       residual `max(adjoint_rtol, 10 eps)`, `eps` the relative stationarity residual the frame
       reached (`adjoint_tolerance`; the frame's `"adjoint_rtol"` statistic): a derivative is no
       more accurate than its fixed point. Not reaching it within `adjoint_max_steps` raises
-      (when `throw`).
+      (when `throw`). `adjoint_rtol=None` (the default): as `rtol`, 1e-9 in float64 and
+      `8 eps` in float32.
     - `adjoint`: an `optimistix` adjoint replacing ARAP's default (`None`: the Hessian rule
       above; AEAP takes none, having no derivative: see the module docstring), e.g.
       `optimistix.RecursiveCheckpointAdjoint()` to differentiate ARAP's unrolled iterations
@@ -196,12 +221,12 @@ class LocalGlobal(AbstractRealization):
         return cls(mode="aeap" if name == "aeap" else "arap")
 
     mode: Literal["arap", "aeap"] = eqx.field(static=True, default="arap")
-    rtol: float = 1e-9
+    rtol: float | None = None
     max_steps: int = eqx.field(static=True, default=1000)
     accelerate: bool = eqx.field(static=True, default=True)
     memory: int = eqx.field(static=True, default=5)
     solver: LinearSolver = eqx.field(default_factory=tight_solver)
-    adjoint_rtol: float = 1e-9
+    adjoint_rtol: float | None = None
     adjoint_max_steps: int = eqx.field(static=True, default=5000)
     adjoint: optx.AbstractAdjoint | None = None
     throw: bool = eqx.field(static=True, default=True)
@@ -209,8 +234,8 @@ class LocalGlobal(AbstractRealization):
     def __check_init__(self):
         if self.mode not in ("arap", "aeap"):
             raise ValueError(f"mode must be 'arap' or 'aeap', got {self.mode!r}")
-        check_tolerance("LocalGlobal", "rtol", self.rtol)
-        check_tolerance("LocalGlobal", "adjoint_rtol", self.adjoint_rtol)
+        check_optional_tolerance("LocalGlobal", "rtol", self.rtol)
+        check_optional_tolerance("LocalGlobal", "adjoint_rtol", self.adjoint_rtol)
         check_integer("LocalGlobal", "max_steps", self.max_steps, 1)
         check_integer("LocalGlobal", "adjoint_max_steps", self.adjoint_max_steps, 1)
         check_integer("LocalGlobal", "memory", self.memory, 1)
@@ -223,12 +248,41 @@ class LocalGlobal(AbstractRealization):
     def memory_model(self) -> MemoryModel:
         return MODELS[self.mode]
 
-    def fixed_point_solver(self) -> optx.AbstractFixedPointSolver:
-        """The outer iteration: `Anderson` (accelerated) or plain `FixedPointIteration`."""
+    def supports_float32(self) -> bool:
+        # ARAP with the host solver (factored and solved in float64 whatever the dtype) and a
+        # reachable rtol; AEAP's frame moves with float32's rounding (`float32_limit`).
+        return self.float32_limit() == ""
+
+    def float32_limit(self) -> str:
+        if any(not s.on_host for s in self.solvers()):
+            return super().float32_limit()
+        if self.mode == "aeap":
+            return AEAP_FLOAT32_LIMIT
+        floor = RTOL_EPS * float(np.finfo(np.float32).eps)
+        if self.rtol is not None and _concrete_below(self.rtol, floor):
+            return (
+                f"rtol={self.rtol} is below what the iteration reaches in float32, whose steps"
+                f" do not fall below a few roundings of the frame: pass rtol=None (its float32"
+                f" default, 8 eps = {floor:.2g}) or a larger value"
+            )
+        return ""
+
+    def tolerances(self, dtype=float) -> tuple[float, float]:
+        """`(rtol, adjoint_rtol)` for frames of `dtype`: the options, or where `None` their
+        defaults, `max(1e-9, 8 eps)` (1e-9 in float64, 9.5e-7 in float32)."""
+        return tuple(  # type: ignore[return-value]
+            dtype_tolerance(v, dtype, float64=RTOL_FLOAT64, eps_multiple=RTOL_EPS)
+            for v in (self.rtol, self.adjoint_rtol)
+        )
+
+    def fixed_point_solver(self, dtype=float) -> optx.AbstractFixedPointSolver:
+        """The outer iteration for frames of `dtype`: `Anderson` (accelerated) or plain
+        `FixedPointIteration`, stopping at `tolerances(dtype)[0]`."""
+        rtol = self.tolerances(dtype)[0]
         if not self.accelerate:
-            return FixedPointIteration(rtol=self.rtol)
+            return FixedPointIteration(rtol=rtol)
         objective = lambda X, args: local_global_energy(X, args.P, args.conn.F, self.mode)
-        return Anderson(rtol=self.rtol, memory=self.memory, objective=objective)
+        return Anderson(rtol=rtol, memory=self.memory, objective=objective)
 
     def _rhs(self, X: Array, args: _Args) -> Array:
         """The global step's right-hand side `b(T(X))`: the local step, then its divergence."""
@@ -266,7 +320,7 @@ class LocalGlobal(AbstractRealization):
             self.step,
             X0,
             args,
-            solver=self.fixed_point_solver(),
+            solver=self.fixed_point_solver(X0.dtype),
             max_steps=self.max_steps,
             adjoint=adjoint,
         )
@@ -286,7 +340,8 @@ class LocalGlobal(AbstractRealization):
         r = jnp.linalg.norm(free * self.residual(X, args))
         scale = jnp.linalg.norm(free * args.L.mv(X))
         eps = r / jnp.where(scale > 0, scale, 1.0)
-        return jnp.maximum(self.adjoint_rtol, 10 * jnp.where(jnp.isfinite(eps), eps, 0.0))
+        adjoint_rtol = self.tolerances(X.dtype)[1]
+        return jnp.maximum(adjoint_rtol, 10 * jnp.where(jnp.isfinite(eps), eps, 0.0))
 
     def _precondition(self, r: Array, args: _Args) -> Array:
         """`Delta_cor^-1 r` with the pinned vertex held at 0 (the global step's solve)."""
@@ -308,7 +363,7 @@ class LocalGlobal(AbstractRealization):
             free=lambda args: jnp.ones_like(args.ref).at[args.conn.pins[0]].set(0.0),
             null_space=lambda X, args: _rotation_about(X, args.conn.pins[0])[None],
             tolerance=self.adjoint_tolerance,
-            rtol=self.adjoint_rtol,
+            rtol=self.tolerances(X0.dtype)[1],
             max_steps=self.adjoint_max_steps,
             throw=self.throw,
         )
@@ -317,12 +372,13 @@ class LocalGlobal(AbstractRealization):
     def __call__(self, interp, t):
         X0, args, stats = self.initial(interp, t)
         X, (steps, converged) = self._solve(X0, args)
+        rtol = self.tolerances(X.dtype)[0]
         if self.throw:
             X = eqx.error_if(
                 X,
                 ~converged,
                 f"Local/Global {self.mode.upper()} did not converge within max_steps="
-                f"{self.max_steps} (rtol={self.rtol}); raise max_steps, loosen rtol, or pass "
+                f"{self.max_steps} (rtol={rtol:.3g}); raise max_steps, loosen rtol, or pass "
                 "throw=False to read the status from the frame's stats",
             )
         energy = local_global_energy(X, args.P, args.conn.F, self.mode)

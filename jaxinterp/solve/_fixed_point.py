@@ -5,6 +5,9 @@ Both stop when the step is small relative to the iterate's size,
     ||f(y) - y||_inf <= atol + rtol ||y||_inf,
 
 a criterion that, unlike an element-wise one, does not stall on coordinates that are near zero.
+`rtol=None` (the default) is the tolerance the iterate's dtype can reach: `1e-8` in float64,
+`8 eps` (9.5e-7) in float32, whose steps do not fall below a few roundings of the iterate
+(`jaxinterp.solve._options.dtype_tolerance`).
 `Anderson` (type II, Walker & Ni 2011) extrapolates from the last `memory` residuals; with an
 `objective`, it keeps a step only when it does not raise the objective above that of the plain
 step, so a monotone iteration (such as Local/Global, whose energy never rises) stays monotone.
@@ -23,6 +26,11 @@ import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int, PyTree, Scalar
 
+from ._options import dtype_tolerance
+
+#: The default `rtol` in float64, and in lower precision the multiple of `eps` it is raised to.
+RTOL_FLOAT64, RTOL_EPS = 1e-8, 8.0
+
 
 def _flat(y: Array) -> Array:
     return y.reshape(-1)
@@ -33,9 +41,10 @@ class _PlainState(eqx.Module):
 
 
 class FixedPointIteration(optx.AbstractFixedPointSolver):
-    """Plain iteration `y <- f(y)` with the size-relative stopping rule of the module docstring."""
+    """Plain iteration `y <- f(y)` with the size-relative stopping rule of the module docstring
+    (`rtol=None`: the dtype's default, see there)."""
 
-    rtol: float = 1e-8
+    rtol: float | None = None  # type: ignore[assignment]
     atol: float = 0.0
     norm: Callable[[PyTree], Scalar] = optx.max_norm
 
@@ -44,7 +53,8 @@ class FixedPointIteration(optx.AbstractFixedPointSolver):
 
     def step(self, fn, y, args, options, state, tags):
         fy, aux = fn(y, args)
-        scale = self.atol + self.rtol * jnp.max(jnp.abs(fy))
+        rtol = dtype_tolerance(self.rtol, fy.dtype, float64=RTOL_FLOAT64, eps_multiple=RTOL_EPS)
+        scale = self.atol + rtol * jnp.max(jnp.abs(fy))
         return fy, _PlainState(jnp.max(jnp.abs(fy - y)) / scale), aux
 
     def terminate(self, fn, y, args, options, state, tags):
@@ -69,7 +79,8 @@ class Anderson(optx.AbstractFixedPointSolver):
 
     **Arguments:**
 
-    - `rtol`, `atol`: the stopping rule `||f(y) - y||_inf <= atol + rtol ||y||_inf`.
+    - `rtol`, `atol`: the stopping rule `||f(y) - y||_inf <= atol + rtol ||y||_inf` (`rtol`
+      `None`: `1e-8` in float64, `8 eps` in lower precision; see the module docstring).
     - `memory`: the number of past residuals used.
     - `regularization`: Tikhonov regularization of the small least-squares problem (whose
       columns are normalized).
@@ -77,7 +88,7 @@ class Anderson(optx.AbstractFixedPointSolver):
       is above that of the plain step `f(y)` is replaced by the plain step.
     """
 
-    rtol: float = 1e-8
+    rtol: float | None = None  # type: ignore[assignment]
     atol: float = 0.0
     norm: Callable[[PyTree], Scalar] = optx.max_norm
     memory: int = eqx.field(static=True, default=5)
@@ -101,7 +112,8 @@ class Anderson(optx.AbstractFixedPointSolver):
         fy, aux = fn(y, args)
         f = _flat(fy)
         g = f - _flat(y)
-        scale = self.atol + self.rtol * jnp.max(jnp.abs(f))
+        rtol = dtype_tolerance(self.rtol, f.dtype, float64=RTOL_FLOAT64, eps_multiple=RTOL_EPS)
+        scale = self.atol + rtol * jnp.max(jnp.abs(f))
         error = jnp.max(jnp.abs(g)) / scale
         slot = state.count % self.memory
         has_prev = state.count > 0

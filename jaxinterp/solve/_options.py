@@ -32,3 +32,20 @@ def check_tolerance(owner: str, name: str, value) -> None:
     x = float(value)
     if not (np.isfinite(x) and x >= 0):
         raise ValueError(f"{owner} {name} must be a finite number >= 0, got {value!r}")
+
+
+def dtype_tolerance(value: float | None, dtype, *, float64: float, eps_multiple: float) -> float:
+    """`value` itself when given; else the default tolerance for arrays of `dtype`:
+    `max(float64, eps_multiple * eps)`, `eps` the dtype's machine epsilon. In float64 that is
+    `float64` (the documented default); in float32 (`eps = 1.2e-7`) the floor `eps_multiple * eps`,
+    a few roundings of the quantity the tolerance is compared with, which an iteration stopped
+    at a float64 tolerance never reaches."""
+    if value is not None:
+        return value
+    return max(float64, eps_multiple * float(np.finfo(dtype).eps))
+
+
+def check_optional_tolerance(owner: str, name: str, value) -> None:
+    """`check_tolerance`, with `None` (the dtype's default: `dtype_tolerance`) allowed."""
+    if value is not None:
+        check_tolerance(owner, name, value)
