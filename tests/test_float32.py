@@ -1,7 +1,10 @@
-"""float32 (JAX's default, without `jax_enable_x64`): the realizations that support it
-(`AbstractRealization.supports_float32`) give frames within 1e-4 of the float64 frame, relative to
-the bounding-box diagonal, and gradients within 1e-3 relative. The float32 side runs in a
-subprocess (x64 is a process-wide switch; this process runs in float64)."""
+"""float32 (JAX's default, without `jax_enable_x64`): every realization that supports it
+(`AbstractRealization.supports_float32`: LSCM, Baxter, Local/Global ARAP, BFF and CETM with the
+host solver) gives frames within 1e-4 of the float64 frame, relative to the bounding-box diagonal,
+and gradients within 1e-3 relative, with every blend on a 300-face figure and with log blending on
+the coarse horse pair. The float32 side runs in one subprocess per mesh (x64 is a process-wide
+switch; this process runs in float64). AEAP and `CG` are refused in float32 at construction
+(`tests/test_nothing_silent.py::test_float32_is_refused_where_it_cannot_serve`)."""
 
 import json
 import os
@@ -17,20 +20,27 @@ from conftest import data_path
 import jaxinterp as ji
 
 TS = [0.0, 0.3, 0.7, 1.0]
-REALIZATIONS = ("lscm", "baxter")
+REALIZATIONS = ("lscm", "baxter", "arap", "bff", "cetm")
+#: The blends checked per mesh: all three on the small figure, log (the paper's) on the horse.
+BLENDS = {"figure": ("log", "linear", "sqrt"), "horse": ("log",)}
 
 SCRIPT = textwrap.dedent(
     """
     import json, sys, numpy as np, jax, jax.numpy as jnp, jaxinterp as ji
     assert not jax.config.read("jax_enable_x64")
     V0, V1, F, W = (np.load(sys.argv[1])[k] for k in ("V0", "V1", "F", "W"))
+    ts = jnp.asarray(json.loads(sys.argv[3]), dtype=jnp.float32)
+    W = jnp.asarray(W, dtype=jnp.float32)
     out = {}
-    for realize in sys.argv[2].split(","):
-        interp = ji.Interpolator(V0, V1, F, realize=realize)
-        X = interp(jnp.asarray(json.loads(sys.argv[3]), dtype=jnp.float32))
+    for config in sys.argv[2].split(","):
+        realize, blend = config.split(":")
+        interp = ji.Interpolator(V0, V1, F, blend=blend, realize=realize)
+        def loss(t):
+            X = interp(t)
+            return jnp.sum(W * X), X
+        (_, X), grad = jax.value_and_grad(loss, has_aux=True)(ts)
         assert X.dtype == jnp.float32, X.dtype
-        loss = lambda t: jnp.sum(jnp.asarray(W, dtype=jnp.float32) * interp(t))
-        out[realize] = {"frames": np.asarray(X).tolist(), "grad": float(jax.grad(loss)(0.4))}
+        out[config] = {"frames": np.asarray(X).tolist(), "grad": np.asarray(grad).tolist()}
     print(json.dumps(out))
     """
 )
@@ -48,25 +58,37 @@ def _pair(name):
 
 @pytest.mark.parametrize("name", ["figure", "horse"])
 def test_float32_frames_and_gradients_match_float64(name, tmp_path):
+    import jax
+    import jax.numpy as jnp
+
     V0, V1, F = _pair(name)
     W = np.random.default_rng(3).normal(size=V0.shape)
     np.savez(tmp_path / "pair.npz", V0=V0, V1=V1, F=F, W=W)
+    configs = [f"{r}:{b}" for r in REALIZATIONS for b in BLENDS[name]]
     env = dict(os.environ, JAX_ENABLE_X64="0", JAX_PLATFORMS="cpu")
     proc = subprocess.run(
-        [sys.executable, "-c", SCRIPT, str(tmp_path / "pair.npz"), ",".join(REALIZATIONS),
+        [sys.executable, "-c", SCRIPT, str(tmp_path / "pair.npz"), ",".join(configs),
          json.dumps(TS)],
-        capture_output=True, text=True, env=env, timeout=600,
+        capture_output=True, text=True, env=env, timeout=1200,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     diagonal = meshes.bbox_diagonal(V0)
-    import jax
-    import jax.numpy as jnp
+    errors = {}
+    for config in configs:
+        realize, blend = config.split(":")
+        interp = ji.Interpolator(V0, V1, F, blend=blend, realize=realize)
 
-    for realize in REALIZATIONS:
-        interp = ji.Interpolator(V0, V1, F, realize=realize)
-        X64 = np.asarray(interp(np.asarray(TS)))
-        X32 = np.asarray(result[realize]["frames"])
-        assert np.abs(X32 - X64).max() <= 1e-4 * diagonal, realize
-        grad64 = float(jax.grad(lambda t, i=interp: jnp.sum(jnp.asarray(W) * i(t)))(0.4))
-        assert result[realize]["grad"] == pytest.approx(grad64, rel=1e-3), realize
+        def loss(t, interp=interp):
+            X = interp(t)
+            return jnp.sum(jnp.asarray(W) * X), X
+
+        (_, X64), grad64 = jax.value_and_grad(loss, has_aux=True)(np.asarray(TS))
+        X32 = np.asarray(result[config]["frames"])
+        grad32 = np.asarray(result[config]["grad"])
+        frame_error = np.abs(X32 - np.asarray(X64)).max() / diagonal
+        grad_error = np.max(np.abs(grad32 - grad64) / np.abs(grad64))
+        errors[config] = (frame_error, grad_error)
+    print({k: f"frame {f:.1e}, gradient {g:.1e}" for k, (f, g) in errors.items()})
+    assert all(f <= 1e-4 for f, _ in errors.values()), errors
+    assert all(g <= 1e-3 for _, g in errors.values()), errors

@@ -155,35 +155,45 @@ def test_dispatch_does_not_swallow_an_interrupt(grid_pair, monkeypatch):
 
 
 # ------------------------------------------------------------------------------------------------
-# 8. float32 is refused, or warned about, when the interpolator is built
+# 8. float32 is refused, where it cannot serve, when the interpolator is built
 
 
-def test_float32_is_refused_or_warned_about():
+def test_float32_is_refused_where_it_cannot_serve():
     code = textwrap.dedent(
         """
-        import warnings, numpy as np, jaxinterp as ji
+        import numpy as np, jaxinterp as ji
         V = np.array([[0., 0.], [1., 0.], [0., 1.], [1., 1.]]); F = np.array([[0, 1, 2], [1, 3, 2]])
-        for realize in ("lscm", "arap", "baxter", "bff"):
+        cases = {
+            "lscm": "lscm", "baxter": "baxter", "arap": "arap", "bff": "bff", "cetm": "cetm",
+            "aeap": "aeap", "cg": ji.LSCM(solver=ji.CG()), "bff-cg": ji.BFF(solver=ji.CG()),
+            "arap-rtol": ji.LocalGlobal(rtol=1e-9), "cetm-atol": ji.CETM(atol=1e-10),
+            "arap-loose": ji.LocalGlobal(rtol=1e-5), "cetm-loose": ji.CETM(atol=1e-4),
+        }
+        for name, realize in cases.items():
             try:
                 ji.Interpolator(V, V * 1.1, F, realize=realize)
-                print(realize, "accepted")
+                print(name, "accepted")
             except ValueError as err:
-                print(realize, "refused", "jax_enable_x64" in str(err))
-        with warnings.catch_warnings(record=True) as w:
-            warnings.simplefilter("always")
-            ji.Interpolator(V, V * 1.1, F, realize=ji.LSCM(solver=ji.CG()))
-        print("cg warned", any("jax_enable_x64" in str(x.message) for x in w))
+                print(name, "refused", "jax_enable_x64" in str(err), str(err))
         """
     )
     env = dict(os.environ, JAX_ENABLE_X64="0", JAX_PLATFORMS="cpu")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert proc.returncode == 0, proc.stderr
-    lines = proc.stdout.split("\n")
-    for realize in ("arap", "bff"):
-        assert f"{realize} refused True" in lines
-    for realize in ("lscm", "baxter"):  # supported in float32 (tests/test_float32.py)
-        assert f"{realize} accepted" in lines
-    assert "cg warned True" in lines
+    lines = {line.split()[0]: line for line in proc.stdout.splitlines() if line.strip()}
+    # supported in float32 (tests/test_float32.py), also with tolerances float32 reaches
+    for name in ("lscm", "baxter", "arap", "bff", "cetm", "arap-loose", "cetm-loose"):
+        assert lines[name] == f"{name} accepted", lines[name]
+    reasons = {  # each refusal says to enable x64 and why
+        "aeap": "fixed points are not isolated",
+        "cg": "conjugate gradients run in float32",
+        "bff-cg": "conjugate gradients run in float32",
+        "arap-rtol": "rtol=1e-09 is below what the iteration reaches in float32",
+        "cetm-atol": "atol=1e-10 (radians) is below what Newton reaches in float32",
+    }
+    for name, reason in reasons.items():
+        assert lines[name].startswith(f"{name} refused True"), lines[name]
+        assert reason in lines[name], lines[name]
 
 
 # ------------------------------------------------------------------------------------------------

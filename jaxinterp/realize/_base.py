@@ -18,11 +18,12 @@ from ..solve._memory import MemoryModel
 
 #: Why `jaxinterp.CG` cannot serve float32 (`AbstractRealization.float32_limit`).
 CG_FLOAT32_LIMIT = (
-    "with jaxinterp.CG as its solver, the conjugate gradients run in float32, where their"
-    " residual does not fall below a few 1e-6 relative to the right-hand side (their float64"
-    " tolerances, 1e-10 and 1e-12, are never reached), and a frame stopped there is more than"
-    " 1e-4 of its size off the float64 frame; pass solver=jaxinterp.Cholesky() (factored and"
-    " solved in float64 on the host whatever the dtype)"
+    "with jaxinterp.CG as a solver, the conjugate gradients run in float32, where no tolerance"
+    " is both reachable and accurate enough: the float64 defaults (rtol 1e-10, 1e-12) are never"
+    " reached (the relative residual stalls at 5e-6 to 1e-5 on a 300-face mesh, and higher on"
+    " larger ones), and at rtol=1e-5 an LSCM gradient was already 6e-4 off the float64 one (the"
+    " bar is 1e-3); pass solver=jaxinterp.Cholesky() (factored and solved in float64 on the host"
+    " whatever the dtype, also from an accelerator)"
 )
 
 

@@ -59,7 +59,7 @@ from ..geometry._laplacian import (
 from ..geometry._soup import triangle_areas
 from ..solve._fixed_point import Anderson, FixedPointIteration, solve_fixed_point
 from ..solve._implicit import StationaryProblem, stationary_point
-from ..solve._linear_solve import LinearSolver, tight_solver
+from ..solve._linear_solve import CG, LinearSolver, pcg, tight_solver
 from ..solve._memory import MODELS, MemoryModel
 from ..solve._options import check_integer, check_optional_tolerance, dtype_tolerance
 from ._align import normalize_area
@@ -127,9 +127,9 @@ RTOL_FLOAT64, RTOL_EPS = 1e-9, 8.0
 AEAP_FLOAT32_LIMIT = (
     "AEAP's fixed points are not isolated (see jaxinterp.realize._local_global), so its frame is"
     " the member of a family the iteration reaches, and float32's rounding changes the path:"
-    " on a 300-face mesh its frames were 4e-4 to 6e-4 of the bounding-box diagonal off the"
-    " float64 frames (the bar is 1e-4), at every tolerance float32 can reach, accelerated or"
-    " not (float64 itself moves by 5e-4 between rtol 1e-6 and 1e-9)"
+    " on a 300-face figure and the coarse horse its frames were 2e-4 to 6e-4 of the"
+    " bounding-box diagonal off the float64 frames (the bar is 1e-4) at every tolerance float32"
+    " reaches, accelerated or not (float64 itself moves by 5e-4 between rtol 1e-6 and 1e-9)"
 )
 
 AEAP_NOT_DIFFERENTIABLE = (
@@ -159,7 +159,10 @@ def _iterate_implicit(realization: "LocalGlobal", X0: Array, args: "_Args"):
     """`realization._iterate` with the implicit adjoint, as a pytree (`equinox.Partial`), so that
     the realization's arrays (its solver's handle) are arguments, not constants, of the
     derivative rules that call it."""
-    return realization._iterate(X0, args, optx.ImplicitAdjoint())
+    X, aux = realization._iterate(X0, args, optx.ImplicitAdjoint())
+    if realization.mode == "arap" and jnp.finfo(X.dtype).eps > 1e-10:
+        X = realization._newton_step(X, args)
+    return X, aux
 
 
 class _Args(eqx.Module):
@@ -342,6 +345,30 @@ class LocalGlobal(AbstractRealization):
         eps = r / jnp.where(scale > 0, scale, 1.0)
         adjoint_rtol = self.tolerances(X.dtype)[1]
         return jnp.maximum(adjoint_rtol, 10 * jnp.where(jnp.isfinite(eps), eps, 0.0))
+
+    def _newton_step(self, X: Array, args: _Args) -> Array:
+        """`X - H^-1 r(X)`, one Newton step on ARAP's stationarity, for dtypes below float64: the
+        iteration stops at `8 eps` there, and along its soft modes (contraction near 1) the
+        frame is then up to hundreds of times that off its fixed point. `H` (the Hessian of Eq.
+        19) is solved as in the implicit derivative (CG preconditioned by the global step's
+        solve, orthogonal to the rotation about the pin) to a relative residual of 1e-3; the
+        step is kept when that CG converged to a finite result."""
+        pin = args.conn.pins[0]
+        free = jnp.ones_like(X).at[pin].set(0.0)
+        q = (free * _rotation_about(X, pin)).ravel()
+        q = q / jnp.linalg.norm(q)
+        project = lambda v: v - (q @ v.ravel()) * q.reshape(v.shape)
+
+        def hessian_mv(v):
+            Hv = jax.jvp(lambda Y: self.residual(Y, args), (X,), (free * v,))[1]
+            return free * Hv + (1 - free) * v
+
+        precondition = lambda r: project(free * self._precondition(r, args) + (1 - free) * r)
+        rhs = project(-free * self.residual(X, args))
+        options = CG(max_steps=self.adjoint_max_steps)
+        mu, stats = pcg(hessian_mv, rhs, jnp.zeros_like(X), precondition, options, 1e-3)
+        Y = _fix_gauge(X + mu, args.ref, args.w)
+        return jnp.where(stats.converged & jnp.all(jnp.isfinite(Y)), Y, X)
 
     def _precondition(self, r: Array, args: _Args) -> Array:
         """`Delta_cor^-1 r` with the pinned vertex held at 0 (the global step's solve)."""
