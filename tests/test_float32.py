@@ -1,9 +1,13 @@
 """float32 (JAX's default, without `jax_enable_x64`): every realization that supports it
 (`AbstractRealization.supports_float32`: LSCM, Baxter, Local/Global ARAP, BFF and CETM with the
 host solver) gives frames within 1e-4 of the float64 frame, relative to the bounding-box diagonal,
-and gradients within 1e-3 relative, with every blend on a 300-face figure and with log blending on
-the coarse horse pair. The float32 side runs in one subprocess per mesh (x64 is a process-wide
-switch; this process runs in float64). AEAP and `CG` are refused in float32 at construction
+and gradients within 1e-3 relative, on a 300-face figure and on the coarse horse pair: every
+realization with log blending, and on the figure linear and square-root blending for an
+iterative soup realization (ARAP) and Newton on edge lengths (CETM), whose tolerances are the
+dtype's (the blends themselves are shared: Jacobians for the soup, lengths for BFF and CETM).
+The float32 side runs in one subprocess per mesh (x64 is a process-wide switch; this process
+runs in float64); each configuration compiles its programs once per precision, so the list is
+short. AEAP and `CG` are refused in float32 at construction
 (`tests/test_nothing_silent.py::test_float32_is_refused_where_it_cannot_serve`)."""
 
 import json
@@ -21,8 +25,13 @@ import jaxinterp as ji
 
 TS = [0.0, 0.3, 0.7, 1.0]
 REALIZATIONS = ("lscm", "baxter", "arap", "bff", "cetm")
-#: The blends checked per mesh: all three on the small figure, log (the paper's) on the horse.
-BLENDS = {"figure": ("log", "linear", "sqrt"), "horse": ("log",)}
+#: `realization:blend` per mesh: every realization with log blending (the paper's), and on the
+#: figure the other blends for the two realizations that iterate to a dtype tolerance.
+CONFIGS = {
+    "figure": [f"{r}:log" for r in REALIZATIONS]
+    + [f"{r}:{b}" for r in ("arap", "cetm") for b in ("linear", "sqrt")],
+    "horse": [f"{r}:log" for r in REALIZATIONS],
+}
 
 SCRIPT = textwrap.dedent(
     """
@@ -64,7 +73,7 @@ def test_float32_frames_and_gradients_match_float64(name, tmp_path):
     V0, V1, F = _pair(name)
     W = np.random.default_rng(3).normal(size=V0.shape)
     np.savez(tmp_path / "pair.npz", V0=V0, V1=V1, F=F, W=W)
-    configs = [f"{r}:{b}" for r in REALIZATIONS for b in BLENDS[name]]
+    configs = CONFIGS[name]
     env = dict(os.environ, JAX_ENABLE_X64="0", JAX_PLATFORMS="cpu")
     proc = subprocess.run(
         [sys.executable, "-c", SCRIPT, str(tmp_path / "pair.npz"), ",".join(configs),

@@ -119,9 +119,11 @@ def _rotation_about(X: Array, pin: Array) -> Array:
     return jnp.stack([-D[:, 1], D[:, 0]], axis=1)
 
 
-#: The default `rtol` and `adjoint_rtol` in float64, and in lower precision the multiple of `eps`
-#: they are raised to (`LocalGlobal.tolerances`).
-RTOL_FLOAT64, RTOL_EPS = 1e-9, 8.0
+#: The default `rtol` and `adjoint_rtol` in float64, and in lower precision the multiples of `eps`
+#: they are raised to (`LocalGlobal.tolerances`): the iteration's steps reach a few roundings of
+#: the frame; the Hessian's products lose about `eps / (1 - contraction)`, and the derivative's CG
+#: stalls near `1e-5` in float32 on the coarse horse.
+RTOL_FLOAT64, RTOL_EPS, ADJOINT_EPS = 1e-9, 8.0, 512.0
 
 #: Why AEAP cannot serve float32 (`LocalGlobal.float32_limit`), as measured.
 AEAP_FLOAT32_LIMIT = (
@@ -202,8 +204,8 @@ class LocalGlobal(AbstractRealization):
       residual `max(adjoint_rtol, 10 eps)`, `eps` the relative stationarity residual the frame
       reached (`adjoint_tolerance`; the frame's `"adjoint_rtol"` statistic): a derivative is no
       more accurate than its fixed point. Not reaching it within `adjoint_max_steps` raises
-      (when `throw`). `adjoint_rtol=None` (the default): as `rtol`, 1e-9 in float64 and
-      `8 eps` in float32.
+      (when `throw`). `adjoint_rtol=None` (the default): 1e-9 in float64, `512 eps` (6.1e-5)
+      in float32, where the Hessian's products lose about `eps / (1 - contraction)`.
     - `adjoint`: an `optimistix` adjoint replacing ARAP's default (`None`: the Hessian rule
       above; AEAP takes none, having no derivative: see the module docstring), e.g.
       `optimistix.RecursiveCheckpointAdjoint()` to differentiate ARAP's unrolled iterations
@@ -272,11 +274,13 @@ class LocalGlobal(AbstractRealization):
 
     def tolerances(self, dtype=float) -> tuple[float, float]:
         """`(rtol, adjoint_rtol)` for frames of `dtype`: the options, or where `None` their
-        defaults, `max(1e-9, 8 eps)` (1e-9 in float64, 9.5e-7 in float32)."""
-        return tuple(  # type: ignore[return-value]
-            dtype_tolerance(v, dtype, float64=RTOL_FLOAT64, eps_multiple=RTOL_EPS)
-            for v in (self.rtol, self.adjoint_rtol)
+        defaults, `max(1e-9, 8 eps)` and `max(1e-9, 512 eps)` (1e-9 in float64; 9.5e-7 and
+        6.1e-5 in float32)."""
+        rtol = dtype_tolerance(self.rtol, dtype, float64=RTOL_FLOAT64, eps_multiple=RTOL_EPS)
+        adjoint = dtype_tolerance(
+            self.adjoint_rtol, dtype, float64=RTOL_FLOAT64, eps_multiple=ADJOINT_EPS
         )
+        return rtol, adjoint
 
     def fixed_point_solver(self, dtype=float) -> optx.AbstractFixedPointSolver:
         """The outer iteration for frames of `dtype`: `Anderson` (accelerated) or plain
