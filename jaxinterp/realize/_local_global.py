@@ -121,9 +121,9 @@ def _rotation_about(X: Array, pin: Array) -> Array:
 
 #: The default `rtol` and `adjoint_rtol` in float64, and in lower precision the multiples of `eps`
 #: they are raised to (`LocalGlobal.tolerances`): the iteration's steps reach a few roundings of
-#: the frame; the Hessian's products lose about `eps / (1 - contraction)`, and the derivative's CG
-#: stalls near `1e-5` in float32 on the coarse horse.
-RTOL_FLOAT64, RTOL_EPS, ADJOINT_EPS = 1e-9, 8.0, 512.0
+#: the frame; the Hessian's products lose about `eps / (1 - contraction)` (hundreds of `eps` on
+#: real meshes), which bounds the relative residual the derivative's CG reaches.
+RTOL_FLOAT64, RTOL_EPS, ADJOINT_EPS = 1e-9, 8.0, 4096.0
 
 #: Why AEAP cannot serve float32 (`LocalGlobal.float32_limit`), as measured.
 AEAP_FLOAT32_LIMIT = (
@@ -204,7 +204,7 @@ class LocalGlobal(AbstractRealization):
       residual `max(adjoint_rtol, 10 eps)`, `eps` the relative stationarity residual the frame
       reached (`adjoint_tolerance`; the frame's `"adjoint_rtol"` statistic): a derivative is no
       more accurate than its fixed point. Not reaching it within `adjoint_max_steps` raises
-      (when `throw`). `adjoint_rtol=None` (the default): 1e-9 in float64, `512 eps` (6.1e-5)
+      (when `throw`). `adjoint_rtol=None` (the default): 1e-9 in float64, `4096 eps` (4.9e-4)
       in float32, where the Hessian's products lose about `eps / (1 - contraction)`.
     - `adjoint`: an `optimistix` adjoint replacing ARAP's default (`None`: the Hessian rule
       above; AEAP takes none, having no derivative: see the module docstring), e.g.
@@ -274,8 +274,8 @@ class LocalGlobal(AbstractRealization):
 
     def tolerances(self, dtype=float) -> tuple[float, float]:
         """`(rtol, adjoint_rtol)` for frames of `dtype`: the options, or where `None` their
-        defaults, `max(1e-9, 8 eps)` and `max(1e-9, 512 eps)` (1e-9 in float64; 9.5e-7 and
-        6.1e-5 in float32)."""
+        defaults, `max(1e-9, 8 eps)` and `max(1e-9, 4096 eps)` (1e-9 in float64; 9.5e-7 and
+        4.9e-4 in float32)."""
         rtol = dtype_tolerance(self.rtol, dtype, float64=RTOL_FLOAT64, eps_multiple=RTOL_EPS)
         adjoint = dtype_tolerance(
             self.adjoint_rtol, dtype, float64=RTOL_FLOAT64, eps_multiple=ADJOINT_EPS
