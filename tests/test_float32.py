@@ -1,13 +1,9 @@
 """float32 (JAX's default, without `jax_enable_x64`): every realization that supports it
-(`AbstractRealization.supports_float32`: LSCM, Baxter, Local/Global ARAP, BFF and CETM with the
-host solver) gives frames within 1e-4 of the float64 frame, relative to the bounding-box diagonal,
-and gradients within 1e-3 relative, on a 300-face figure and on the coarse horse pair: every
-realization with log blending, and on the figure linear and square-root blending for an
-iterative soup realization (ARAP) and Newton on edge lengths (CETM), whose tolerances are the
-dtype's (the blends themselves are shared: Jacobians for the soup, lengths for BFF and CETM).
-The float32 side runs in one subprocess per mesh (x64 is a process-wide switch; this process
-runs in float64); each configuration compiles its programs once per precision, so the list is
-short. AEAP and `CG` are refused in float32 at construction
+(`AbstractRealization.supports_float32`: LSCM, Baxter, BFF and CETM with the host solver) gives
+frames within 1e-4 of the float64 frame, relative to the bounding-box diagonal, and gradients
+within 1e-3 relative, with log blending on a 300-face figure and on the coarse horse pair. The
+float32 side runs in one subprocess per mesh (x64 is a process-wide switch; this process runs in
+float64). Local/Global (ARAP, AEAP) and `CG` are refused in float32 at construction
 (`tests/test_nothing_silent.py::test_float32_is_refused_where_it_cannot_serve`)."""
 
 import json
@@ -24,14 +20,9 @@ from conftest import data_path
 import jaxinterp as ji
 
 TS = [0.0, 0.3, 0.7, 1.0]
-REALIZATIONS = ("lscm", "baxter", "arap", "bff", "cetm")
-#: `realization:blend` per mesh: every realization with log blending (the paper's), and on the
-#: figure the other blends for the two realizations that iterate to a dtype tolerance.
-CONFIGS = {
-    "figure": [f"{r}:log" for r in REALIZATIONS]
-    + [f"{r}:{b}" for r in ("arap", "cetm") for b in ("linear", "sqrt")],
-    "horse": [f"{r}:log" for r in REALIZATIONS],
-}
+REALIZATIONS = ("lscm", "baxter", "bff", "cetm")
+#: `realization:blend` per mesh.
+CONFIGS = {name: [f"{r}:log" for r in REALIZATIONS] for name in ("figure", "horse")}
 
 SCRIPT = textwrap.dedent(
     """

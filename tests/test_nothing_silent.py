@@ -166,8 +166,7 @@ def test_float32_is_refused_where_it_cannot_serve():
         cases = {
             "lscm": "lscm", "baxter": "baxter", "arap": "arap", "bff": "bff", "cetm": "cetm",
             "aeap": "aeap", "cg": ji.LSCM(solver=ji.CG()), "bff-cg": ji.BFF(solver=ji.CG()),
-            "arap-rtol": ji.LocalGlobal(rtol=1e-9), "cetm-atol": ji.CETM(atol=1e-10),
-            "arap-loose": ji.LocalGlobal(rtol=1e-5), "cetm-loose": ji.CETM(atol=1e-4),
+            "cetm-atol": ji.CETM(atol=1e-10), "cetm-loose": ji.CETM(atol=1e-4),
         }
         for name, realize in cases.items():
             try:
@@ -182,13 +181,13 @@ def test_float32_is_refused_where_it_cannot_serve():
     assert proc.returncode == 0, proc.stderr
     lines = {line.split()[0]: line for line in proc.stdout.splitlines() if line.strip()}
     # supported in float32 (tests/test_float32.py), also with tolerances float32 reaches
-    for name in ("lscm", "baxter", "arap", "bff", "cetm", "arap-loose", "cetm-loose"):
+    for name in ("lscm", "baxter", "bff", "cetm", "cetm-loose"):
         assert lines[name] == f"{name} accepted", lines[name]
     reasons = {  # each refusal says to enable x64 and why
         "aeap": "fixed points are not isolated",
+        "arap": "the iteration contracts so slowly",
         "cg": "conjugate gradients run in float32",
         "bff-cg": "conjugate gradients run in float32",
-        "arap-rtol": "rtol=1e-09 is below what the iteration reaches in float32",
         "cetm-atol": "atol=1e-10 (radians) is below what Newton reaches in float32",
     }
     for name, reason in reasons.items():

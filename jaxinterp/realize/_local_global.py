@@ -42,7 +42,6 @@ from typing import ClassVar, Literal
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float
 
@@ -59,7 +58,7 @@ from ..geometry._laplacian import (
 from ..geometry._soup import triangle_areas
 from ..solve._fixed_point import Anderson, FixedPointIteration, solve_fixed_point
 from ..solve._implicit import StationaryProblem, stationary_point
-from ..solve._linear_solve import CG, LinearSolver, pcg, tight_solver
+from ..solve._linear_solve import LinearSolver, tight_solver
 from ..solve._memory import MODELS, MemoryModel
 from ..solve._options import check_integer, check_optional_tolerance, dtype_tolerance
 from ._align import normalize_area
@@ -95,14 +94,6 @@ def local_global_energy(
     return jnp.sum(A * (s1 / s2 + s2 / s1) * (jnp.sqrt(jnp.abs(s1 * s2)) - 1) ** 2)
 
 
-def _concrete_below(value, floor: float) -> bool:
-    """Whether `value` is a concrete number below `floor` (an array under a trace is not)."""
-    try:
-        return float(value) < floor
-    except (TypeError, jax.errors.ConcretizationTypeError):
-        return False
-
-
 def _fix_gauge(X: Array, ref: Array, w: Array) -> Array:
     """Removes the `w`-weighted mean and the best-fit rotation relative to `ref` (centered)."""
     X = X - jnp.sum(w[:, None] * X, axis=0) / jnp.sum(w)
@@ -134,6 +125,16 @@ AEAP_FLOAT32_LIMIT = (
     " reaches, accelerated or not (float64 itself moves by 5e-4 between rtol 1e-6 and 1e-9)"
 )
 
+#: Why ARAP cannot serve float32 (`LocalGlobal.float32_limit`), as measured.
+ARAP_FLOAT32_LIMIT = (
+    "along its soft modes the iteration contracts so slowly that the frame is hundreds of times"
+    " its last step off the fixed point: on the coarse horse, float32 frames stopped at rtol ="
+    " 8 eps (9.5e-7, about what float32 reaches) were 1.7e-4 of the bounding-box diagonal off"
+    " the float64 frames (the bar is 1e-4), and after one Newton step on the stationarity,"
+    " which brings them to 5e-5, the implicit derivative's conjugate gradients no longer reach"
+    " even 4.9e-4 (the Hessian's products lose eps / (1 - contraction))"
+)
+
 AEAP_NOT_DIFFERENTIABLE = (
     "realize='aeap' (Local/Global AEAP) has no derivative: its energy (Eq. 21) vanishes on "
     "every area-preserving embedding of the soup, and those form a family of dimension B - 1 "
@@ -161,10 +162,7 @@ def _iterate_implicit(realization: "LocalGlobal", X0: Array, args: "_Args"):
     """`realization._iterate` with the implicit adjoint, as a pytree (`equinox.Partial`), so that
     the realization's arrays (its solver's handle) are arguments, not constants, of the
     derivative rules that call it."""
-    X, aux = realization._iterate(X0, args, optx.ImplicitAdjoint())
-    if realization.mode == "arap" and jnp.finfo(X.dtype).eps > 1e-10:
-        X = realization._newton_step(X, args)
-    return X, aux
+    return realization._iterate(X0, args, optx.ImplicitAdjoint())
 
 
 class _Args(eqx.Module):
@@ -254,23 +252,13 @@ class LocalGlobal(AbstractRealization):
         return MODELS[self.mode]
 
     def supports_float32(self) -> bool:
-        # ARAP with the host solver (factored and solved in float64 whatever the dtype) and a
-        # reachable rtol; AEAP's frame moves with float32's rounding (`float32_limit`).
-        return self.float32_limit() == ""
+        # Neither mode meets the float32 bar (`float32_limit`, measured).
+        return False
 
     def float32_limit(self) -> str:
         if any(not s.on_host for s in self.solvers()):
             return super().float32_limit()
-        if self.mode == "aeap":
-            return AEAP_FLOAT32_LIMIT
-        floor = RTOL_EPS * float(np.finfo(np.float32).eps)
-        if self.rtol is not None and _concrete_below(self.rtol, floor):
-            return (
-                f"rtol={self.rtol} is below what the iteration reaches in float32, whose steps"
-                f" do not fall below a few roundings of the frame: pass rtol=None (its float32"
-                f" default, 8 eps = {floor:.2g}) or a larger value"
-            )
-        return ""
+        return AEAP_FLOAT32_LIMIT if self.mode == "aeap" else ARAP_FLOAT32_LIMIT
 
     def tolerances(self, dtype=float) -> tuple[float, float]:
         """`(rtol, adjoint_rtol)` for frames of `dtype`: the options, or where `None` their
@@ -349,30 +337,6 @@ class LocalGlobal(AbstractRealization):
         eps = r / jnp.where(scale > 0, scale, 1.0)
         adjoint_rtol = self.tolerances(X.dtype)[1]
         return jnp.maximum(adjoint_rtol, 10 * jnp.where(jnp.isfinite(eps), eps, 0.0))
-
-    def _newton_step(self, X: Array, args: _Args) -> Array:
-        """`X - H^-1 r(X)`, one Newton step on ARAP's stationarity, for dtypes below float64: the
-        iteration stops at `8 eps` there, and along its soft modes (contraction near 1) the
-        frame is then up to hundreds of times that off its fixed point. `H` (the Hessian of Eq.
-        19) is solved as in the implicit derivative (CG preconditioned by the global step's
-        solve, orthogonal to the rotation about the pin) to a relative residual of 1e-3; the
-        step is kept when that CG converged to a finite result."""
-        pin = args.conn.pins[0]
-        free = jnp.ones_like(X).at[pin].set(0.0)
-        q = (free * _rotation_about(X, pin)).ravel()
-        q = q / jnp.linalg.norm(q)
-        project = lambda v: v - (q @ v.ravel()) * q.reshape(v.shape)
-
-        def hessian_mv(v):
-            Hv = jax.jvp(lambda Y: self.residual(Y, args), (X,), (free * v,))[1]
-            return free * Hv + (1 - free) * v
-
-        precondition = lambda r: project(free * self._precondition(r, args) + (1 - free) * r)
-        rhs = project(-free * self.residual(X, args))
-        options = CG(max_steps=self.adjoint_max_steps)
-        mu, stats = pcg(hessian_mv, rhs, jnp.zeros_like(X), precondition, options, 1e-3)
-        Y = _fix_gauge(X + mu, args.ref, args.w)
-        return jnp.where(stats.converged & jnp.all(jnp.isfinite(Y)), Y, X)
 
     def _precondition(self, r: Array, args: _Args) -> Array:
         """`Delta_cor^-1 r` with the pinned vertex held at 0 (the global step's solve)."""
