@@ -61,7 +61,7 @@ from ..solve._fixed_point import Anderson, FixedPointIteration, solve_fixed_poin
 from ..solve._implicit import StationaryProblem, stationary_point
 from ..solve._linear_solve import LinearSolver, tight_solver
 from ..solve._memory import MODELS, MemoryModel
-from ..solve._options import check_integer, check_tolerance
+from ..solve._options import check_integer, check_optional_tolerance, dtype_tolerance
 from ._align import normalize_area
 from ._base import AbstractRealization
 from ._lscm import lscm
@@ -111,6 +111,31 @@ def _rotation_about(X: Array, pin: Array) -> Array:
     return jnp.stack([-D[:, 1], D[:, 0]], axis=1)
 
 
+#: The default `rtol` and `adjoint_rtol` in float64, and in lower precision the multiples of `eps`
+#: they are raised to (`LocalGlobal.tolerances`): the iteration's steps reach a few roundings of
+#: the frame; the Hessian's products lose about `eps / (1 - contraction)` (hundreds of `eps` on
+#: real meshes), which bounds the relative residual the derivative's CG reaches.
+RTOL_FLOAT64, RTOL_EPS, ADJOINT_EPS = 1e-9, 8.0, 4096.0
+
+#: Why AEAP cannot serve float32 (`LocalGlobal.float32_limit`), as measured.
+AEAP_FLOAT32_LIMIT = (
+    "AEAP's fixed points are not isolated (see jaxinterp.realize._local_global), so its frame is"
+    " the member of a family the iteration reaches, and float32's rounding changes the path:"
+    " on a 300-face figure and the coarse horse its frames were 2e-4 to 6e-4 of the"
+    " bounding-box diagonal off the float64 frames (the bar is 1e-4) at every tolerance float32"
+    " reaches, accelerated or not (float64 itself moves by 5e-4 between rtol 1e-6 and 1e-9)"
+)
+
+#: Why ARAP cannot serve float32 (`LocalGlobal.float32_limit`), as measured.
+ARAP_FLOAT32_LIMIT = (
+    "along its soft modes the iteration contracts so slowly that the frame is hundreds of times"
+    " its last step off the fixed point: on the coarse horse, float32 frames stopped at rtol ="
+    " 8 eps (9.5e-7, about what float32 reaches) were 1.7e-4 of the bounding-box diagonal off"
+    " the float64 frames (the bar is 1e-4), and after one Newton step on the stationarity,"
+    " which brings them to 5e-5, the implicit derivative's conjugate gradients no longer reach"
+    " even 4.9e-4 (the Hessian's products lose eps / (1 - contraction))"
+)
+
 AEAP_NOT_DIFFERENTIABLE = (
     "realize='aeap' (Local/Global AEAP) has no derivative: its energy (Eq. 21) vanishes on "
     "every area-preserving embedding of the soup, and those form a family of dimension B - 1 "
@@ -158,9 +183,11 @@ class LocalGlobal(AbstractRealization):
     - `mode`: `"arap"` (Eq. 18-19) or `"aeap"` (Eq. 20-21).
     - `rtol`: stop when an iteration moves no vertex by more than `rtol` times the frame's size
       (its largest coordinate about its centroid). Local/Global converges slowly along soft
-      modes, so the frame's error can be far larger than the last step: the default 1e-9 keeps
-      finite differences of frames consistent with the implicit gradient on real meshes (1e-7
-      is too loose for that).
+      modes, so the frame's error can be far larger than the last step: the float64 default
+      1e-9 keeps finite differences of frames consistent with the implicit gradient on real
+      meshes (1e-7 is too loose for that). `None` (the default): 1e-9 in float64, `8 eps`
+      (9.5e-7) in float32, where a step does not fall below a few roundings of the frame
+      (`tolerances`).
     - `max_steps`: the iteration cap. Not converging within it is reported in the frame's
       statistics (`"converged"`), and raised at run time when `throw`.
     - `accelerate`: Anderson acceleration (safeguarded, so the energy still never rises) when
@@ -176,7 +203,8 @@ class LocalGlobal(AbstractRealization):
       residual `max(adjoint_rtol, 10 eps)`, `eps` the relative stationarity residual the frame
       reached (`adjoint_tolerance`; the frame's `"adjoint_rtol"` statistic): a derivative is no
       more accurate than its fixed point. Not reaching it within `adjoint_max_steps` raises
-      (when `throw`).
+      (when `throw`). `adjoint_rtol=None` (the default): 1e-9 in float64, `4096 eps` (4.9e-4)
+      in float32, where the Hessian's products lose about `eps / (1 - contraction)`.
     - `adjoint`: an `optimistix` adjoint replacing ARAP's default (`None`: the Hessian rule
       above; AEAP takes none, having no derivative: see the module docstring), e.g.
       `optimistix.RecursiveCheckpointAdjoint()` to differentiate ARAP's unrolled iterations
@@ -197,12 +225,12 @@ class LocalGlobal(AbstractRealization):
         return cls(mode="aeap" if name == "aeap" else "arap")
 
     mode: Literal["arap", "aeap"] = eqx.field(static=True, default="arap")
-    rtol: float = 1e-9
+    rtol: float | None = None
     max_steps: int = eqx.field(static=True, default=1000)
     accelerate: bool = eqx.field(static=True, default=True)
     memory: int = eqx.field(static=True, default=5)
     solver: LinearSolver = eqx.field(default_factory=tight_solver)
-    adjoint_rtol: float = 1e-9
+    adjoint_rtol: float | None = None
     adjoint_max_steps: int = eqx.field(static=True, default=5000)
     adjoint: optx.AbstractAdjoint | None = None
     throw: bool = eqx.field(static=True, default=True)
@@ -210,8 +238,8 @@ class LocalGlobal(AbstractRealization):
     def __check_init__(self):
         if self.mode not in ("arap", "aeap"):
             raise ValueError(f"mode must be 'arap' or 'aeap', got {self.mode!r}")
-        check_tolerance("LocalGlobal", "rtol", self.rtol)
-        check_tolerance("LocalGlobal", "adjoint_rtol", self.adjoint_rtol)
+        check_optional_tolerance("LocalGlobal", "rtol", self.rtol)
+        check_optional_tolerance("LocalGlobal", "adjoint_rtol", self.adjoint_rtol)
         check_integer("LocalGlobal", "max_steps", self.max_steps, 1)
         check_integer("LocalGlobal", "adjoint_max_steps", self.adjoint_max_steps, 1)
         check_integer("LocalGlobal", "memory", self.memory, 1)
@@ -224,12 +252,33 @@ class LocalGlobal(AbstractRealization):
     def memory_model(self) -> MemoryModel:
         return MODELS[self.mode]
 
-    def fixed_point_solver(self) -> optx.AbstractFixedPointSolver:
-        """The outer iteration: `Anderson` (accelerated) or plain `FixedPointIteration`."""
+    def supports_float32(self) -> bool:
+        # Neither mode meets the float32 bar (`float32_limit`, measured).
+        return False
+
+    def float32_limit(self) -> str:
+        if any(not s.on_host for s in self.solvers()):
+            return super().float32_limit()
+        return AEAP_FLOAT32_LIMIT if self.mode == "aeap" else ARAP_FLOAT32_LIMIT
+
+    def tolerances(self, dtype=float) -> tuple[float, float]:
+        """`(rtol, adjoint_rtol)` for frames of `dtype`: the options, or where `None` their
+        defaults, `max(1e-9, 8 eps)` and `max(1e-9, 4096 eps)` (1e-9 in float64; 9.5e-7 and
+        4.9e-4 in float32)."""
+        rtol = dtype_tolerance(self.rtol, dtype, float64=RTOL_FLOAT64, eps_multiple=RTOL_EPS)
+        adjoint = dtype_tolerance(
+            self.adjoint_rtol, dtype, float64=RTOL_FLOAT64, eps_multiple=ADJOINT_EPS
+        )
+        return rtol, adjoint
+
+    def fixed_point_solver(self, dtype=float) -> optx.AbstractFixedPointSolver:
+        """The outer iteration for frames of `dtype`: `Anderson` (accelerated) or plain
+        `FixedPointIteration`, stopping at `tolerances(dtype)[0]`."""
+        rtol = self.tolerances(dtype)[0]
         if not self.accelerate:
-            return FixedPointIteration(rtol=self.rtol)
+            return FixedPointIteration(rtol=rtol)
         objective = lambda X, args: local_global_energy(X, args.P, args.conn.F, self.mode)
-        return Anderson(rtol=self.rtol, memory=self.memory, objective=objective)
+        return Anderson(rtol=rtol, memory=self.memory, objective=objective)
 
     def _rhs(self, X: Array, args: _Args) -> Array:
         """The global step's right-hand side `b(T(X))`: the local step, then its divergence."""
@@ -267,7 +316,7 @@ class LocalGlobal(AbstractRealization):
             self.step,
             X0,
             args,
-            solver=self.fixed_point_solver(),
+            solver=self.fixed_point_solver(X0.dtype),
             max_steps=self.max_steps,
             adjoint=adjoint,
         )
@@ -287,7 +336,8 @@ class LocalGlobal(AbstractRealization):
         r = jnp.linalg.norm(free * self.residual(X, args))
         scale = jnp.linalg.norm(free * args.L.mv(X))
         eps = r / jnp.where(scale > 0, scale, 1.0)
-        return jnp.maximum(self.adjoint_rtol, 10 * jnp.where(jnp.isfinite(eps), eps, 0.0))
+        adjoint_rtol = self.tolerances(X.dtype)[1]
+        return jnp.maximum(adjoint_rtol, 10 * jnp.where(jnp.isfinite(eps), eps, 0.0))
 
     def _precondition(self, r: Array, args: _Args) -> Array:
         """`Delta_cor^-1 r` with the pinned vertex held at 0 (the global step's solve)."""
@@ -309,7 +359,7 @@ class LocalGlobal(AbstractRealization):
             free=lambda args: jnp.ones_like(args.ref).at[args.conn.pins[0]].set(0.0),
             null_space=lambda X, args: _rotation_about(X, args.conn.pins[0])[None],
             tolerance=self.adjoint_tolerance,
-            rtol=self.adjoint_rtol,
+            rtol=self.tolerances(X0.dtype)[1],
             max_steps=self.adjoint_max_steps,
             throw=self.throw,
         )
@@ -318,12 +368,13 @@ class LocalGlobal(AbstractRealization):
     def __call__(self, interp, t):
         X0, args, stats = self.initial(interp, t)
         X, (steps, converged) = self._solve(X0, args)
+        rtol = self.tolerances(X.dtype)[0]
         if self.throw:
             X = error_if(
                 X,
                 ~converged,
                 f"Local/Global {self.mode.upper()} did not converge within max_steps="
-                f"{self.max_steps} (rtol={self.rtol}); raise max_steps, loosen rtol, or pass "
+                f"{self.max_steps} (rtol={rtol:.3g}); raise max_steps, loosen rtol, or pass "
                 "throw=False to read the status from the frame's stats",
             )
         energy = local_global_energy(X, args.P, args.conn.F, self.mode)
