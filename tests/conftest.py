@@ -121,6 +121,7 @@ LONGEST_FIRST = (
     "test_local_global.py",
     "test_notebooks.py",
     "test_interpolate.py",
+    "test_padding.py",
     "test_memory.py",
     "test_edge_lengths.py",
     "test_nothing_silent.py",
