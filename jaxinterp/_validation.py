@@ -156,7 +156,9 @@ def check_extrapolation(interp: Any, t: np.ndarray) -> None:
 
 def check_time_traced(work: Any, t: Float[Array, ""]) -> Array:
     """`t` with a run-time error attached when the blend is invalid (linear, sqrt) or not
-    representable (log) at `t`; `work` is the interpolator in working units."""
+    representable (log) at `t`; `work` is the interpolator in working units. The message names
+    no face count: a padded interpolator's program is shared by the meshes of its size bucket
+    (`jaxinterp._padding`), and its faces are the bucket's (the padded ones never fail)."""
     if work.blend == "log":
         lo, hi = ext.log_face_bounds(work)
         bad = (t <= lo) | (t >= hi)
@@ -166,6 +168,6 @@ def check_time_traced(work: Any, t: Float[Array, ""]) -> Array:
         t,
         bad,
         f"t is outside the range of t where {work.blend} blending is {ext.validity(work)} for"
-        f" this mesh: at this t {ext.failure(work)} on {{many}} of its {{n_faces}} faces, the"
-        " first being face {first}." + ext.hint(work),
+        f" this mesh: at this t {ext.failure(work)} on {{many}} faces, the first being face"
+        " {first}." + ext.hint(work),
     )

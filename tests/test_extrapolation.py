@@ -61,8 +61,7 @@ def test_extrapolating_linear_and_sqrt_past_their_validity_names_t(blend):
         # a traced t: at run time, through equinox, naming t, the blend and the first face
         runtime = (
             rf"t is outside the range of t where {blend} blending is valid for this mesh: at this"
-            rf" t {quantity} is <= 0 on {faces.size} of its {len(F)} faces, the first being face"
-            rf" {faces[0]}\."
+            rf" t {quantity} is <= 0 on {faces.size} faces, the first being face {faces[0]}\."
         )
         with pytest.raises(eqx.EquinoxRuntimeError, match=runtime):
             jax.block_until_ready(eqx.filter_jit(lambda t: interp(t))(jnp.asarray(t)))
@@ -95,7 +94,6 @@ def test_extrapolating_edge_length_blends_names_t(realize):
         interp(t)
     with pytest.raises(
         eqx.EquinoxRuntimeError,
-        match=rf"{quantity} on {faces.size} of its {len(F)} faces, the"
-        rf" first being face {faces[0]}\.",
+        match=rf"{quantity} on {faces.size} faces, the first being face {faces[0]}\.",
     ):
         jax.block_until_ready(eqx.filter_jit(lambda t: interp(t))(jnp.asarray(t)))
