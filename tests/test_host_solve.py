@@ -301,16 +301,20 @@ def test_tiny_caches_still_solve_correctly(blob, rng):
     assert host.stats().factors == 1
 
 
+def _singular_weights(L, conn):
+    """`L`'s weights with every edge at one unpinned vertex set to zero: an empty row, so a
+    zero pivot when factored."""
+    edges = np.asarray(L.edges)
+    v = next(i for i in range(conn.n_vertices) if i not in np.asarray(conn.pins))
+    return np.where(np.any(edges == v, axis=1), 0.0, np.asarray(L.weights))
+
+
 def test_a_singular_matrix_is_refused(blob, rng, host):
-    # the weights of every edge at one unpinned vertex zero: an empty row, a zero pivot
     interp, (L, _) = blob
     conn = interp.conn
     b = rng.standard_normal((conn.n_vertices, 2))
-    edges = np.asarray(L.edges)
-    v = next(i for i in range(conn.n_vertices) if i not in np.asarray(conn.pins))
-    weights = np.where(np.any(edges == v, axis=1), 0.0, np.asarray(L.weights))
     with pytest.raises(ValueError, match="Matrix is not positive definite"):
-        _host(host, L, conn, False, b, weights=weights)
+        _host(host, L, conn, False, b, weights=_singular_weights(L, conn))
 
 
 def test_a_refused_factorization_is_a_reported_failure_of_its_frame(blob, rng, host):
@@ -320,9 +324,7 @@ def test_a_refused_factorization_is_a_reported_failure_of_its_frame(blob, rng, h
     interp, (L, _) = blob
     conn = interp.conn
     rhs = rng.standard_normal((conn.n_vertices, 2))
-    edges = np.asarray(L.edges)
-    v = next(i for i in range(conn.n_vertices) if i not in np.asarray(conn.pins))
-    singular = np.where(np.any(edges == v, axis=1), 0.0, np.asarray(L.weights))
+    singular = _singular_weights(L, conn)
     chol = ji.Cholesky()  # a new solver: the singular matrix is factored from scratch
     handle = chol.host_ref.handle
 
