@@ -242,7 +242,7 @@ class Interpolator(eqx.Module):
             return solve_sharded(_frame_or_raise, self, t, devices)
         if self.padded is None:
             run = self
-        elif any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(self)):
+        elif is_traced(*jax.tree.leaves(self)):
             run = padded_interpolator(self)
         else:  # padded once, kept by the programs while this interpolator lives
             run = self.programs.padded(self, padded_interpolator)
