@@ -10,7 +10,9 @@ step (a linearization with no metric); the host factorization used to stop there
 converge (optimistix's `RESULTS.successful`) to the goal: `t*` to 1e-6, the pose's residual
 below 1e-6 of its start. On a real 1.5k-face pair (slow): `BFGS` and `NonlinearCG` recover `t*`,
 and BFGS's first trial step on an unscaled loss, far outside `Interpolator.t_range()`, is the
-range check's clear error.
+range check's clear error; BFGS fits the target pose from a smooth perturbation of it on the mean
+squared error (the residual down 10x in 300 steps), and on the summed squared error its first
+trial step flips faces of the target, the flip check's clear error.
 """
 
 import functools
@@ -112,3 +114,47 @@ def test_recover_the_time_on_a_real_pair(name):
     print(f"{name}: t = {float(sol.value):.12f} in {int(sol.stats['num_steps'])} steps")
     assert sol.result == optx.RESULTS.successful
     assert abs(float(sol.value) - 0.7) < 1e-6
+
+
+@functools.cache
+def horse_pose():
+    """The pose fit on the horse pair: the goal is the middle frame of the true target `V1`, the
+    start a smooth perturbation of `V1` (1.7% of the bounding-box diagonal, no face flipped).
+    The loss is `weight * sum(r**2)` with `weight` an argument, so that both tests below run one
+    compiled program."""
+    V0, V1, F, interp = horse()
+    goal = interp(0.5)
+    start = M.smooth_deformation(V1, F, strength=0.05, angle=0.02, shift=(0.01, 0.0))
+    residual = lambda V: (ji.Interpolator(V0, V, F, "log", "lscm")(0.5) - goal).ravel()
+    loss = lambda V, weight: weight * jnp.sum(residual(V) ** 2)
+    return F, jnp.asarray(start), residual, loss
+
+
+@pytest.mark.slow
+def test_bfgs_pose_fit_first_trial_step_flip_is_a_clear_error():
+    """On the summed squared error the gradient in `V` reaches 24 at a vertex (the mesh's
+    shortest edge is 0.13 long), so BFGS's first trial step (`-grad`) flips faces of the
+    target: the run-time flip check names the cause."""
+    import equinox as eqx
+
+    _, start, _, loss = horse_pose()
+    with pytest.raises(eqx.EquinoxRuntimeError, match="flipped or degenerate in V1"):
+        optx.minimise(
+            loss, MINIMISERS["BFGS"](), start, args=jnp.asarray(1.0), max_steps=300, throw=False
+        )
+
+
+@pytest.mark.slow
+def test_bfgs_fits_a_pose_on_a_real_pair():
+    """BFGS on the mean squared error (a step scale under the inverse of the largest eigenvalue
+    of `J^T J`, so the identity's first step stays valid) reduces the residual 10x in 300
+    steps, every iterate a valid target. Not to `RESULTS.successful`: the Jacobian's singular
+    values at the start span 34 to 0.006, and BFGS, from the identity, converges linearly."""
+    F, start, residual, loss = horse_pose()
+    weight = jnp.asarray(1.0 / residual(start).size)
+    r0 = float(jnp.linalg.norm(residual(start)))
+    sol = optx.minimise(loss, MINIMISERS["BFGS"](), start, args=weight, max_steps=300, throw=False)
+    r = float(jnp.linalg.norm(residual(sol.value)))
+    print(f"BFGS: residual {r0:.3e} -> {r:.3e} in {int(sol.stats['num_steps'])} steps")
+    assert r <= r0 / 10
+    assert np.all(M.signed_areas(np.asarray(sol.value), F) > 0)
