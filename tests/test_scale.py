@@ -115,3 +115,30 @@ def test_extreme_coordinates_under_jit():
     for scale in (1e-250, 1e250):
         Y = np.asarray(frame(jnp.asarray(scale * V0), jnp.asarray(scale * V1)))
         assert _rel(Y / scale, _unit_frames("lscm")[1]) < 1e-10
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32, np.float16])
+def test_power_of_two_scale_against_numpy_frexp(dtype):
+    # `2^(e - 1)` for `max|x| = m 2^e`, m in [1/2, 1), from NumPy's frexp, on normal magnitudes
+    # over the whole range of the dtype; scale 1 for zero, infinities and NaN. A subnormal gets
+    # frexp's power where the platform keeps subnormals, and 1 where it flushes them to zero (as
+    # XLA's CPU backend does).
+    from jaxinterp.geometry._scale import power_of_two_scale
+
+    info = np.finfo(dtype)
+    rng = np.random.default_rng(5)
+    exponents = rng.uniform(np.log10(info.smallest_normal), np.log10(info.max), 3000)
+    x = np.concatenate([rng.choice([-1, 1], 3000) * 10.0**exponents, [1.0, 1.5, 2.0]])
+    x = np.concatenate([x.astype(dtype), [info.smallest_normal, info.max]])
+    x = x[np.isfinite(x) & (np.abs(x) >= info.smallest_normal)]
+    scale = lambda x: np.ldexp(np.ones_like(x), np.frexp(np.abs(x))[1] - 1)
+    got = np.asarray(jax.vmap(power_of_two_scale)(jnp.asarray(x)))
+    assert got.dtype == dtype and np.array_equal(got, scale(x))
+    specials = jnp.asarray([0.0, -0.0, np.inf, -np.inf, np.nan], dtype=dtype)
+    assert np.array_equal(np.asarray(jax.vmap(power_of_two_scale)(specials)), np.ones(5, dtype))
+    tiny = np.asarray([info.smallest_subnormal, info.smallest_normal / 3], dtype=dtype)
+    got = np.asarray(jax.vmap(power_of_two_scale)(jnp.asarray(tiny)))
+    assert np.array_equal(got, scale(tiny)) or np.array_equal(got, np.ones(2, dtype)), got
+    rows = rng.standard_normal((4, 3)).astype(dtype)
+    by_row = scale(np.abs(rows).max(1, keepdims=True))
+    assert np.array_equal(np.asarray(power_of_two_scale(jnp.asarray(rows), axis=1)), by_row)

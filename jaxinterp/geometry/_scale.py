@@ -40,9 +40,19 @@ def power_of_two_scale(
     """
     x = jnp.asarray(x)
     m = jax.lax.stop_gradient(jnp.max(jnp.abs(x), axis=axis, keepdims=True))
+    # 2^floor(log2 m) from the bits: the exponent field of `m` with a zero mantissa. A
+    # subnormal `m` is first lifted into the normal range by an exact power of two. (`jnp.frexp`
+    # and `jnp.ldexp` give the same values with about four times the operations in a program.)
+    info = jnp.finfo(m.dtype)
+    uint = {2: jnp.uint16, 4: jnp.uint32, 8: jnp.uint64}[m.dtype.itemsize]
+    lift = 2.0 ** (info.nmant + 2)
+    subnormal = m < info.smallest_normal
+    bits = jax.lax.bitcast_convert_type(jnp.where(subnormal, m * lift, m), uint)
+    shift = jnp.asarray(info.nmant, uint)
+    power = jax.lax.bitcast_convert_type((bits >> shift) << shift, m.dtype)
+    power = jnp.where(subnormal, power * (1 / lift), power)
     ok = (m > 0) & jnp.isfinite(m)
-    _, e = jnp.frexp(jnp.where(ok, m, 1.0))
-    return jnp.where(ok, jnp.ldexp(jnp.ones_like(m), e - 1), 1.0)
+    return jnp.where(ok, power, jnp.ones_like(power))
 
 
 def working_scale(V0: Float[ArrayLike, "V 2"], V1: Float[ArrayLike, "V 2"]) -> Float[Array, ""]:
