@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._runtime_errors import RUNTIME_ERRORS, readable
+from ._runtime_errors import RUNTIME_ERRORS, finished, readable
 
 #: Faces in the frames of one chunk of an eager batch on the CPU.
 CHUNK_FACES = 32_768
@@ -49,7 +49,7 @@ def in_chunks(
     T = t.shape[0]
     k, c = chunks(T, n_faces, threads, chunk_faces)
     if k == 1:
-        return jax.block_until_ready(run(arrays, t))
+        return finished(run(arrays, t))
     padded = np.concatenate([t, np.repeat(t[-1:], k * c - T)]).reshape(k, c)
 
     def one(i: int):

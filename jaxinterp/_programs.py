@@ -37,6 +37,7 @@ from ._runtime_errors import (
     ON_ERROR,
     RUNTIME_ERRORS,
     QuietCallbackFailure,
+    finished,
     readable,
 )
 from .solve._checks import Checks, recording
@@ -182,7 +183,7 @@ class Programs:
         CALLBACK_LOG.addFilter(quiet)
         try:
             if run is None:
-                return jax.block_until_ready(self.filtered(fn)(interp, t))
+                return finished(self.filtered(fn)(interp, t))
             if np.ndim(t) == 1 and len(t) > 1 and jax.default_backend() == "cpu":
                 return in_chunks(
                     run,
@@ -194,7 +195,7 @@ class Programs:
                     self._join,
                     self.chunk_faces,
                 )
-            return jax.block_until_ready(run(arrays, t))
+            return finished(run(arrays, t))
         except eqx.EquinoxRuntimeError:
             raise  # already readable (a chunk's, or `filter_jit`'s)
         except RUNTIME_ERRORS as err:

@@ -15,12 +15,15 @@ none of this code runs between the callback and the user: the error arrives as J
 the check's message inside it.
 
 A Ctrl-C that lands in a host callback arrives wrapped the same way; it is raised again as
-`KeyboardInterrupt` (`raise_if_interrupted`), never swallowed.
+`KeyboardInterrupt` (`raise_if_interrupted`), never swallowed. A Ctrl-C while a call waits for its
+program is raised once the program has finished (`finished`), never with the program still
+running: it may call back into Python from XLA's threads.
 """
 
 import logging
 
 import equinox as eqx
+import jax
 import numpy as np
 
 from .solve._checks import CheckFailed
@@ -62,6 +65,31 @@ def raise_if_interrupted(err: BaseException) -> None:
     arrives as a `JaxRuntimeError` whose message names it)."""
     if "KeyboardInterrupt" in str(err):
         raise KeyboardInterrupt from err
+
+
+def finished(out):
+    """`jax.block_until_ready(out)`: waits for the results `out` of a compiled call. A Ctrl-C
+    during the wait (which JAX's wait lets through at once) is raised only when the call's
+    program has finished (or failed).
+
+    The program may still have Python to run from XLA's threads: the host solve's FFI handler
+    (`jaxinterp.solve._ffi`), a host callback. Left running behind the interrupt, it may reach
+    Python after the interpreter has begun to shut down, when CPython ends any thread that asks
+    for the GIL (`pthread_exit`); unwound through XLA's C++ frames, that aborts the process
+    ("terminate called without an active exception"), or hangs it in the destructor of XLA's
+    thread pool. More Ctrl-Cs during this wait are the same interrupt."""
+    try:
+        return jax.block_until_ready(out)
+    except KeyboardInterrupt:
+        while True:
+            try:
+                jax.block_until_ready(out)
+            except KeyboardInterrupt:
+                continue
+            except Exception:  # noqa: BLE001 -- the program failed: it has finished
+                pass
+            break
+        raise
 
 
 def check_message(err: BaseException) -> str | None:

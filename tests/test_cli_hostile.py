@@ -6,6 +6,7 @@ outputs, absurd sizes refused up front, and no manifest left by a failed run."""
 import json
 import os
 import pathlib
+import random
 import signal
 import subprocess
 import sys
@@ -161,6 +162,10 @@ def test_absurd_frame_counts_are_refused_up_front(work, capsys):
 
 
 def test_a_single_ctrl_c_stops_the_run_with_130_leaving_complete_frames(work):
+    """One SIGINT at a random moment of a frame's cycle (computing, writing, recording it):
+    exit 130, complete frames only. Before `jaxinterp._cli._interrupts`, one landing while a
+    frame was written was often lost in a gc callback (exit 0), and one landing just after a
+    frame's dispatch left its host solve running into the interpreter's shutdown (SIGABRT)."""
     mesh = ji.demo_mesh("figure", 3000)
     V0, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
     ji.save_mesh(work / "big.obj", V0, F)
@@ -171,11 +176,19 @@ def test_a_single_ctrl_c_stops_the_run_with_130_leaving_complete_frames(work):
         [sys.executable, "-m", "jaxinterp._cli", *args, "int", "--realize", "lscm"],
         cwd=work, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
     )  # fmt: skip
-    try:
+
+    def wait_for_frames(n: int) -> float:
         deadline = time.monotonic() + 120
-        while not (out.exists() and list(out.glob("frame_*.obj"))):
+        while not (out.exists() and len(list(out.glob("frame_*.obj"))) >= n):
             assert proc.poll() is None and time.monotonic() < deadline
-            time.sleep(0.005)
+            time.sleep(0.002)
+        return time.monotonic()
+
+    try:
+        first = wait_for_frames(1)
+        cycle = wait_for_frames(2) - first  # one frame computed, written and recorded
+        delay = random.uniform(0.0, cycle)
+        time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=60)
     finally:
@@ -184,7 +197,7 @@ def test_a_single_ctrl_c_stops_the_run_with_130_leaving_complete_frames(work):
             proc.wait()
     err = proc.stderr.read().decode()
     proc.stderr.close()
-    assert proc.returncode == 130, err
+    assert proc.returncode == 130, f"SIGINT {delay:.3f} s into a {cycle:.3f} s cycle: {err}"
     assert not [p for p in out.iterdir() if p.name.startswith(".jaxinterp-tmp-")]
     for p in out.glob("frame_*.obj"):
         assert ji.load_mesh_raw(p)[0].shape == (V0.shape[0], 3)

@@ -13,6 +13,7 @@ import sys
 import time
 
 from ._inputs import InputError, _one_line
+from ._interrupts import check, deferred
 
 
 def _progress(
@@ -52,14 +53,16 @@ def _solve_frames(interp, ts, batch: int, progress: bool, todo=None, on_batch=No
         n = chunk.size
         if n < batch:
             chunk = np.concatenate([chunk, np.full(batch - n, chunk[-1])])
-        frame = interp.solve(jnp.asarray(chunk))
-        X = np.asarray(frame.vertices)[:n]
-        st = {k: np.asarray(v)[:n] for k, v in frame.stats.items()}
+        with deferred():  # a Ctrl-C takes effect when the batch is computed (`_interrupts`)
+            frame = interp.solve(jnp.asarray(chunk))
+            X = np.asarray(frame.vertices)[:n]
+            st = {k: np.asarray(v)[:n] for k, v in frame.stats.items()}
         if on_batch is not None:
             on_batch(idx, X, st)
         frames.append(X)
         stats.append(st)
         _progress(done + lo + n, T, start, progress)
+    check()  # a Ctrl-C that Python lost while the last batch was written
     if not frames:
         return np.zeros((0,) + tuple(np.shape(interp.V0)), dtype=np.float64), {}
     X = np.concatenate(frames)

@@ -4,9 +4,11 @@ exit statuses.
 Exit status: 0 on success, 2 for a usage error (argparse), 1 for an input error (a missing or
 malformed file, mismatched connectivity, a flipped target face, an output that would overwrite an
 input or a non-empty output folder, a mesh too large for the available memory), reported as one
-line on stderr, and 130 after a Ctrl-C. The memory estimate (`jaxinterp.solve._memory`) is
-checked for the whole run before anything is computed; `JAXINTERP_MEMORY_LIMIT` sets the memory
-taken as available (`2G`, `512M`) or turns the check off (`off`).
+line on stderr, and 130 after a Ctrl-C (`_interrupts`: never lost; while frames are computed, it
+takes effect when their batch is done, and a second one stops at once). The memory estimate
+(`jaxinterp.solve._memory`) is checked for the whole run before anything is computed;
+`JAXINTERP_MEMORY_LIMIT` sets the memory taken as available (`2G`, `512M`) or turns the check off
+(`off`).
 
 Every file a run writes is written complete into the run's temporary folder inside the output
 folder, recorded with its content hash in the run's manifest `.jaxinterp-run.json` (with the
@@ -28,6 +30,7 @@ import sys
 
 from ._args import PROG
 from ._inputs import InputError, _jax, _one_line
+from ._interrupts import INTERRUPTED, Interrupts
 from ._parser import build_parser
 
 
@@ -68,14 +71,18 @@ def _run_command(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Run the `jaxinterp` command line; returns the exit status."""
     args = build_parser().parse_args(argv)
+    interrupts = Interrupts()
     try:
-        return _run_command(args)
+        with interrupts.installed():
+            code = _run_command(args)
+            interrupts.check()  # a Ctrl-C that Python lost on the way (a gc callback's)
+            return code
     except InputError as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
-        return 130
+        return INTERRUPTED
     except OSError as err:  # an unwritable --out or --json: a folder under a file, read-only
         where = f" {err.filename}" if err.filename else ""
         print(f"{PROG}: error: cannot use{where}: {err.strerror or err}", file=sys.stderr)
