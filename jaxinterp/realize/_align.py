@@ -68,8 +68,14 @@ def rotation_angle(
     powers of two (`power_of_two_scale`): the angle is unchanged (exactly), and no product
     overflows or underflows for any finite input.
     """
-    P = V0 - area_centroid(V0, F)
-    Q = X - area_centroid(X, F)
+    return _centred_angle(X - area_centroid(X, F), V0 - area_centroid(V0, F), w)
+
+
+def _centred_angle(
+    Q: Float[Array, "V 2"], P: Float[Array, "V 2"], w: Float[Array, " V"]
+) -> Float[Array, ""]:
+    """`arg sum_i w_i conj(P_i) Q_i` of the centred shapes `Q` (the frame) and `P` (the
+    source): `rotation_angle` once the centroids are taken off."""
     P, Q, w = P / power_of_two_scale(P), Q / power_of_two_scale(Q), w / power_of_two_scale(w)
     re = jnp.sum(w * (P[:, 0] * Q[:, 0] + P[:, 1] * Q[:, 1]))
     im = jnp.sum(w * (P[:, 0] * Q[:, 1] - P[:, 1] * Q[:, 0]))
@@ -95,10 +101,10 @@ class Centroid(AbstractAlignment):
 
     def __call__(self, X, V0, V1, F, t):
         w = lumped_areas(V0, F)
-        theta = rotation_angle(V1, V0, F, w)
-        phi = rotation_angle(X, V0, F, w)
-        c = (1 - t) * area_centroid(V0, F) + t * area_centroid(V1, F)
-        return _rotate(X - area_centroid(X, F), t * theta - phi) + c
+        c0, c1, c = area_centroid(V0, F), area_centroid(V1, F), area_centroid(X, F)
+        theta = _centred_angle(V1 - c1, V0 - c0, w)
+        phi = _centred_angle(X - c, V0 - c0, w)
+        return _rotate(X - c, t * theta - phi) + ((1 - t) * c0 + t * c1)
 
 
 def _plain_index(i):
