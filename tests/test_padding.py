@@ -71,7 +71,48 @@ def test_padded_frames_are_the_unpadded_frames(name):
     np.testing.assert_allclose(np.asarray(a(0.0)), V0, atol=1e-9)
 
 
-@pytest.mark.parametrize(("name", "realize"), [("sliver", "lscm"), ("sliver", "baxter")])
+#: Local/Global, accelerated and plain (one `LocalGlobal` object each, so that the padded
+#: interpolators of both meshes share one compiled program per realization).
+ARAP, ARAP_PLAIN, AEAP = ji.LocalGlobal(), ji.LocalGlobal(accelerate=False), ji.LocalGlobal("aeap")
+
+
+@pytest.mark.parametrize(
+    ("name", "realize"),
+    [("sliver", ARAP), ("sliver", ARAP_PLAIN), ("disk", AEAP)],
+    ids=["sliver-arap", "sliver-arap-plain", "disk-aeap"],
+)
+def test_padded_local_global_frames_are_the_unpadded_frames(name, realize):
+    # The padded entries of the iterate and of its residuals are exact zeros, so the iteration
+    # is the unpadded one up to the rounding of longer reductions: the same frame, convergence,
+    # and iteration count within a step or two.
+    V0, V1, F = pair(name)
+    a = ji.Interpolator(V0, V1, F, realize=realize, programs=PADDED)
+    b = ji.Interpolator(V0, V1, F, realize=realize, programs=UNPADDED)
+    assert a.padded is not None and b.padded is None
+    scale = meshes.bbox_diagonal(V0)
+    for t in (0.35, 1.4):
+        fa, fb = a.solve(t), b.solve(t)
+        assert bool(fa.stats["converged"]) and bool(fb.stats["converged"])
+        steps = int(fb.stats["iterations"])
+        assert abs(int(fa.stats["iterations"]) - steps) <= 2 + 0.05 * steps
+        np.testing.assert_allclose(
+            float(fa.stats["energy"]),
+            float(fb.stats["energy"]),
+            rtol=1e-6,
+            atol=1e-9 * float(fb.stats["initial_energy"]),  # AEAP's energy ends at about 0
+        )
+        # AEAP's fixed points are not isolated, so rounding can move its frame along them (on
+        # the sliver by 1e-5 of the diagonal for a 1e-15 change of V1, unpadded): its bar is
+        # the float32 one of `LocalGlobal.float32_limit`, ARAP's the rounding of the solve.
+        atol = (1e-4 if realize.mode == "aeap" else 1e-10) * scale
+        np.testing.assert_allclose(np.asarray(fa.vertices), np.asarray(fb.vertices), atol=atol)
+
+
+@pytest.mark.parametrize(
+    ("name", "realize"),
+    [("sliver", "lscm"), ("sliver", "baxter"), ("sliver", ARAP)],
+    ids=["sliver-lscm", "sliver-baxter", "sliver-arap"],
+)
 def test_padded_gradients_are_the_unpadded_gradients(name, realize):
     V0, V1, F = pair(name)
     w = np.random.default_rng(0).normal(size=V0.shape)
@@ -132,9 +173,21 @@ def test_meshes_of_one_bucket_share_one_compiled_program():
     assert X.shape == U.shape
 
 
+def test_meshes_of_one_bucket_share_one_local_global_program():
+    # The sliver and the disk (30 and 91 vertices) are in PADDED's one bucket: once the
+    # sliver's padded ARAP frame is compiled (by the tests above, or here), the disk's first
+    # frame compiles nothing, construction included.
+    V0, V1, F = pair("sliver")
+    U0, U1, G = pair("disk")
+    ji.Interpolator(V0, V1, F, realize=ARAP, programs=PADDED)(0.5)
+    with BackendCompiles() as compiled:
+        X = ji.Interpolator(U0, U1, G, realize=ARAP, programs=PADDED)(0.5)
+    assert compiled.count == 0 and X.shape == U0.shape
+
+
 def test_realizations_that_do_not_pad_run_at_their_own_size():
     V0, V1, F = pair("grid")
-    for realize in ("arap", "bff"):
+    for realize in ("bff", "cetm"):
         assert ji.Interpolator(V0, V1, F, realize=realize, programs=PADDED).padded is None
     custom = ji.Anchors(vertex=0, edge=(0, 1))
     assert ji.Interpolator(V0, V1, F, align=custom, programs=PADDED).padded is not None

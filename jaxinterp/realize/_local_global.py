@@ -35,6 +35,14 @@ against `F = 2V - B - 2` area constraints, so the fixed points form a manifold o
 start, with no implicit derivative; fixing the free directions would select another frame than
 the forward computes. `jax.grad`, `jax.jvp`, `jax.hessian` of an AEAP frame raise `ValueError`
 when traced, naming AEAP, rather than return a derivative that finite differences contradict.
+
+Padded meshes (`jaxinterp.realize._padded`). The soup Jacobians are the identity on padded
+faces (safe edge matrices in place of points, which have no inverse), whose cotangent weights
+and areas are 0; the padded vertices are held at 0 by every global step and by the gauge. The
+iterate's padded entries are then exact zeros from the start, and so are their residuals
+`G(x) - x`: Anderson's inner products, its objective, the stopping norm, the free set and
+null space of the implicit derivative and its CG are those of the real mesh, up to the
+rounding of longer reductions.
 """
 
 from typing import ClassVar, Literal
@@ -49,10 +57,8 @@ from ..blend._blend import affine_jacobians, singular_values, triangle_edges
 from ..geometry._connectivity import Connectivity
 from ..geometry._laplacian import (
     EdgeLaplacian,
-    cotangents,
     edge_laplacian,
     poisson_rhs,
-    poisson_solve,
     solve_pinned,
 )
 from ..geometry._soup import triangle_areas
@@ -65,11 +71,19 @@ from ..solve._options import check_integer, check_optional_tolerance, dtype_tole
 from ._align import normalize_area
 from ._base import AbstractRealization
 from ._lscm import lscm
+from ._padded import cotangents_of_faces, pinned_with_held, real_faces, real_vertices
 
 
 def soup_jacobians(X: Float[Array, "V 2"], P: Float[Array, "F 3 2"], F) -> Float[Array, "F 2 2"]:
-    """Jacobians of the per-face maps from the soup triangles `P` to the embedding `X`."""
-    return affine_jacobians(triangle_edges(P), triangle_edges(X[F]))
+    """Jacobians of the per-face maps from the soup triangles `P` to the embedding `X`; the
+    identity on padded faces, whose triangles are points: both edge matrices are replaced by the
+    identity there before the division by the soup triangle's determinant, so that no `0 / 0`
+    reaches the local step, the energy or a derivative (as in `cotangents_of_faces`)."""
+    real = real_faces(F)[:, None, None]
+    eye = jnp.eye(2, dtype=P.dtype)
+    E0 = jnp.where(real, triangle_edges(P), eye)
+    E1 = jnp.where(real, triangle_edges(X[F]), eye)
+    return affine_jacobians(E0, E1)
 
 
 def local_step(J: Float[Array, "F 2 2"], mode: str) -> Float[Array, "F 2 2"]:
@@ -109,6 +123,23 @@ def _rotation_about(X: Array, pin: Array) -> Array:
     """The infinitesimal rotation of `X` about vertex `pin`."""
     D = X - X[pin]
     return jnp.stack([-D[:, 1], D[:, 0]], axis=1)
+
+
+def _gauge(X: Array, args: "_Args") -> Array:
+    """`_fix_gauge`, with the padded vertices (weight 0 in it) held at 0."""
+    return jnp.where(args.real[:, None], _fix_gauge(X, args.ref, args.w), 0.0)
+
+
+def _free(args: "_Args") -> Array:
+    """1 on the coordinates the implicit derivative solves for, 0 on the pinned vertex and the
+    padded ones (on which the Hessian of Eq. 19 is zero)."""
+    free = jnp.ones_like(args.ref).at[args.conn.pins[0]].set(0.0)
+    return jnp.where(args.real[:, None], free, 0.0)
+
+
+def _null_space(X: Array, args: "_Args") -> Array:
+    """The rotation about the pinned vertex, 0 on the padded vertices: `(1, V, 2)`."""
+    return jnp.where(args.real[:, None], _rotation_about(X, args.conn.pins[0]), 0.0)[None]
 
 
 #: The default `rtol` and `adjoint_rtol` in float64, and in lower precision the multiples of `eps`
@@ -173,6 +204,7 @@ class _Args(eqx.Module):
     ref: Array
     w: Array
     conn: Connectivity
+    real: Array  # (V,) bool: False on the padded vertices (`real_vertices`)
 
 
 class LocalGlobal(AbstractRealization):
@@ -219,6 +251,8 @@ class LocalGlobal(AbstractRealization):
 
     names: ClassVar[tuple[str, ...]] = ("arap", "aeap")
     realizes_soup: ClassVar[bool] = True
+    # Padded meshes give the unpadded frames and derivatives (see the module docstring).
+    pads: ClassVar[bool] = True
 
     @classmethod
     def from_name(cls, name: str) -> "LocalGlobal":
@@ -287,15 +321,18 @@ class LocalGlobal(AbstractRealization):
         return poisson_rhs(T, args.P, args.cot, conn.F, conn.n_vertices)
 
     def step(self, X: Array, args: _Args) -> Array:
-        """One Local/Global iteration `G(X)`, gauge fixed."""
-        Y, _ = poisson_solve(args.L, self._rhs(X, args), args.conn.pins[0], X, self.solver)
-        return _fix_gauge(Y, args.ref, args.w)
+        """One Local/Global iteration `G(X)`, gauge fixed: `Delta_cor Y = b(T(X))` with
+        `pins[0]` (the translation gauge) and the padded vertices held at 0."""
+        pin, held = args.conn.pins[0], pinned_with_held(args.conn.pins, 1)
+        b = self._rhs(X, args)
+        Y, _ = solve_pinned(args.L, held, b, x0=X - X[pin], solver=self.solver)
+        return _gauge(Y, args)
 
     def initial(self, interp, t) -> tuple[Array, _Args, dict[str, Array]]:
         """The LSCM start (gauge fixed) and the iteration's fixed arguments."""
         conn = interp.conn
         P = interp.soup(t)
-        cot = cotangents(P)
+        cot = cotangents_of_faces(P, conn.F)  # 0 on padded faces
         L = edge_laplacian(cot, conn.face_edges, conn.edges, conn.n_vertices)
         X0, stats = lscm(L, conn, conn.pins, interp.V0[conn.pins], x0=interp.V0, solver=self.solver)
         X0 = normalize_area(X0, conn.F, jnp.sum(triangle_areas(P)))
@@ -304,8 +341,9 @@ class LocalGlobal(AbstractRealization):
             .at[conn.F.ravel()]
             .add(jnp.repeat(triangle_areas(P) / 3, 3))
         )
-        ref = X0 - jnp.sum(w[:, None] * X0, axis=0) / jnp.sum(w)
-        args = _Args(P=P, cot=cot, L=L, ref=ref, w=w, conn=conn)
+        real = real_vertices(conn.pins, conn.n_vertices)
+        ref = jnp.where(real[:, None], X0 - jnp.sum(w[:, None] * X0, axis=0) / jnp.sum(w), 0.0)
+        args = _Args(P=P, cot=cot, L=L, ref=ref, w=w, conn=conn, real=real)
         return ref, args, {"lscm_cg_steps": stats.steps}
 
     def _iterate(
@@ -332,7 +370,7 @@ class LocalGlobal(AbstractRealization):
         the frame's own stationarity (`r` = `residual`, the pinned vertex left out): the
         derivative is that of a point only `eps`-stationary, and CG asked for less than about
         `eps` stagnates until `adjoint_max_steps`."""
-        free = jnp.ones_like(X).at[args.conn.pins[0]].set(0.0)
+        free = _free(args)
         r = jnp.linalg.norm(free * self.residual(X, args))
         scale = jnp.linalg.norm(free * args.L.mv(X))
         eps = r / jnp.where(scale > 0, scale, 1.0)
@@ -340,8 +378,9 @@ class LocalGlobal(AbstractRealization):
         return jnp.maximum(adjoint_rtol, 10 * jnp.where(jnp.isfinite(eps), eps, 0.0))
 
     def _precondition(self, r: Array, args: _Args) -> Array:
-        """`Delta_cor^-1 r` with the pinned vertex held at 0 (the global step's solve)."""
-        return solve_pinned(args.L, args.conn.pins[:1], r, solver=self.solver)[0]
+        """`Delta_cor^-1 r` with the pinned vertex (and the padded ones) held at 0 (the global
+        step's solve)."""
+        return solve_pinned(args.L, pinned_with_held(args.conn.pins, 1), r, solver=self.solver)[0]
 
     def _solve(self, X0: Array, args: _Args) -> tuple[Array, tuple[Array, Array]]:
         if self.mode == "aeap":
@@ -354,10 +393,10 @@ class LocalGlobal(AbstractRealization):
             # Not differentiated: the implicit rule of `stationary_point` replaces it.
             solve=eqx.Partial(_iterate_implicit, self),
             residual=self.residual,
-            gauge=lambda X, args: _fix_gauge(X, args.ref, args.w),
+            gauge=_gauge,
             precondition=self._precondition,
-            free=lambda args: jnp.ones_like(args.ref).at[args.conn.pins[0]].set(0.0),
-            null_space=lambda X, args: _rotation_about(X, args.conn.pins[0])[None],
+            free=_free,
+            null_space=_null_space,
             tolerance=self.adjoint_tolerance,
             rtol=self.tolerances(X0.dtype)[1],
             max_steps=self.adjoint_max_steps,

@@ -21,6 +21,11 @@ realization reads the corner or cotangent weights through `cotangents_of_faces`,
 for the padded faces (a face that repeats a vertex, which no valid mesh has), with a safe
 triangle in place of the point so that derivatives stay finite. On an unpadded mesh it is the
 plain `cotangents`.
+
+An iterative realization (Local/Global) also keeps its iterate's padded entries at a constant
+(`real_vertices`), so that every residual, norm and inner product of its iteration and of its
+derivative adds exact zeros, and reads its per-face Jacobians with safe edge matrices on the
+padded faces (`jaxinterp.realize._local_global.soup_jacobians`).
 """
 
 import jax.numpy as jnp
@@ -28,7 +33,8 @@ from jaxtyping import Array, Bool, Float, Int
 
 from ..geometry._laplacian import cotangents
 
-#: A triangle with finite cotangents, standing in for the padded (point) triangles.
+#: A triangle with finite cotangents, standing in for the padded (point) triangles; its edge
+#: matrix `[p1 - p0, p2 - p0]` is the identity.
 _SAFE_TRIANGLE = ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0))
 
 
@@ -48,3 +54,9 @@ def pinned_with_held(pins: Int[Array, " P"], k: int) -> Int[Array, " Q"]:
     """The first `k` of the two LSCM pins and the held (padded) vertices after them: the
     vertices a pinned solve holds (`pins[:k]` on an unpadded mesh)."""
     return jnp.concatenate([pins[:k], pins[2:]])
+
+
+def real_vertices(pins: Int[Array, " P"], n_vertices: int) -> Bool[Array, " V"]:
+    """True for the mesh's vertices, False for the padded (held) ones: `pins[2:]`, which repeats
+    the real `pins[0]` where the bucket has room for more held vertices than the mesh needs."""
+    return jnp.ones(n_vertices, dtype=bool).at[pins[2:]].set(False).at[pins[0]].set(True)
