@@ -98,8 +98,8 @@ class Interpolator(eqx.Module):
       default `Programs.shared()`, which interpolators of the same size and options share (one
       compiled program per batch shape). `interp.programs.clear()` drops them. Its `padding`
       (size buckets, on by default) pads the mesh so that meshes of similar size share the
-      programs too (LSCM and Baxter with the built-in alignment rules; `padded` holds the
-      padded connectivity, `None` when the frames run at the mesh's own size).
+      programs too (LSCM, Baxter and Local/Global with the built-in alignment rules; `padded`
+      holds the padded connectivity, `None` when the frames run at the mesh's own size).
 
     Calling `interp(t)` gives the frame `(V, 2)` for a scalar `t`, or `(T, V, 2)` for `T` times
     in one batched computation; `interp.solve(t)` also returns the solver statistics. `t`

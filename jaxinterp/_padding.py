@@ -14,9 +14,9 @@ The padded connectivity is made once, in NumPy, when the interpolator is built
 (`pad_connectivity`); the padded poses and Jacobians of a call are the interpolator's with
 constant rows appended (`padded_interpolator`): NumPy for a concrete call (no XLA program per
 mesh), `jax.numpy` under a transformation. Only realizations that declare `pads = True` (LSCM,
-Baxter) are padded, with the built-in alignment rules; the others run at their own size. Inside
-the caller's `jax.jit` (where the connectivity itself is traced) nothing is padded: the frame is
-traced into the caller's program, whose shapes are the caller's.
+Baxter, Local/Global ARAP and AEAP) are padded, with the built-in alignment rules; the others
+run at their own size. Inside the caller's `jax.jit` (where the connectivity itself is traced)
+nothing is padded: the frame is traced into the caller's program, whose shapes are the caller's.
 """
 
 import dataclasses
