@@ -2,6 +2,8 @@
 
     .venv/bin/python benchmarks/bench_padding.py [--sizes 1000 9000] [--realize lscm] [--json PATH]
 
+`--realize` takes any realization that pads (`lscm`, `baxter`, `arap`, `aeap`).
+
 For each size, in a fresh process (nothing compiled yet), with a pair `ji.demo_mesh("figure",
 N)` -> its Tutte embedding and a second pair of a different size in the same bucket (the
 smallest `N' > N` whose padded sizes are the first's):
