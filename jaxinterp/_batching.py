@@ -56,7 +56,7 @@ def in_chunks(
         try:
             return jax.block_until_ready(run(arrays, padded[i]))
         except RUNTIME_ERRORS as err:
-            raise readable(err, t[i * c : (i + 1) * c], i * c) from None
+            raise readable(err, t[i * c : (i + 1) * c], i * c, chunk=True) from None
 
     return join(list(pool().map(one, range(k))), T)
 

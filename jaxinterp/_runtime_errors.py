@@ -107,11 +107,14 @@ def check_message(err: BaseException) -> str | None:
     return text.split(_MARK, 1)[1].split(_BANNER, 1)[0].strip()
 
 
-def readable(err: BaseException, t: np.ndarray | None = None, first: int = 0) -> BaseException:
+def readable(
+    err: BaseException, t: np.ndarray | None = None, first: int = 0, chunk: bool = False
+) -> BaseException:
     """`err` as an `equinox.EquinoxRuntimeError` with the check's message alone, or `err` itself
     when it wraps no check. For a batch (`t` 1-D, the times of the failed call, `first` the
     index of its first frame in the whole batch), the message says which frames were solved: a
-    `vmap`-ed check reports one message for the whole call."""
+    `vmap`-ed check reports one message for the whole call. A chunk of a batch (`chunk`:
+    `jaxinterp._batching.in_chunks`) of a single frame names that frame."""
     raise_if_interrupted(err)
     msg = check_message(err)
     if msg is None:
@@ -122,4 +125,6 @@ def readable(err: BaseException, t: np.ndarray | None = None, first: int = 0) ->
             f" (in the batched call solving frames {first} to {last},"
             f" t = {float(t[0]):.6g} to {float(t[-1]):.6g})"
         )
+    elif chunk and t is not None and np.ndim(t) == 1 and len(t) == 1:
+        msg += f" (in the batched call solving frame {first}, t = {float(t[0]):.6g})"
     return eqx.EquinoxRuntimeError(msg)

@@ -1,5 +1,5 @@
-"""Shared test set-up: float64, strict dtype promotion, the named meshes, one compilation cache
-for the command-line runs of the session (in a temporary folder, never the user's), the
+"""Shared test set-up: float64, strict dtype promotion, the named meshes, one persistent
+compilation cache for every process of the session (in a temporary folder, never the user's), the
 session-wide interpolators that more than one test file needs (compiled once, not per file),
 `run_cli` (a command-line run in this process), and the order in which the files are run."""
 
@@ -34,10 +34,21 @@ jax.config.update("jax_numpy_dtype_promotion", "strict")
 
 
 def pytest_configure(config):
-    # The CLI subprocesses' persistent cache (`jaxinterp._cache`): never the user's folder. It
-    # keeps no program with a host callback, so their frame programs are compiled in each.
-    config._jaxinterp_cache = tempfile.mkdtemp(prefix="jaxinterp-xla-")
-    os.environ["JAXINTERP_CACHE_DIR"] = config._jaxinterp_cache
+    # One persistent compilation cache for the session (`jaxinterp._cache`), in a temporary
+    # folder, never the user's. The controller (or the only process, without xdist) makes it;
+    # the xdist workers and every subprocess (the command line, the notebooks' kernels) inherit
+    # it through the environment (JAX reads `JAX_COMPILATION_CACHE_DIR` at import), so a
+    # program compiled in one process is loaded by the others: the frames of a mesh that test
+    # files on both workers use, or the notebooks' (docs/performance.md, "The test suite").
+    if "PYTEST_XDIST_WORKER" not in os.environ:
+        config._jaxinterp_cache = folder = tempfile.mkdtemp(prefix="jaxinterp-xla-")
+        os.environ["JAXINTERP_CACHE_DIR"] = folder
+        os.environ["JAX_COMPILATION_CACHE_DIR"] = folder
+        os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
+        os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"] = "0"
+    from jaxinterp import use_compilation_cache
+
+    use_compilation_cache(os.environ["JAXINTERP_CACHE_DIR"])
 
 
 def pytest_unconfigure(config):
@@ -60,8 +71,8 @@ def run_cli(*args, cwd) -> subprocess.CompletedProcess:
     process: its exit status, stdout and stderr, as `subprocess.run` returns them for a process
     of its own. The run shares this process's compiled programs (no JAX start-up, no compilation
     of a program compiled before); it runs with JAX's standard dtype promotion, as a process of
-    its own would, and leaves the persistent compilation cache off here (`tests/test_cache.py`
-    checks that the command line switches it on)."""
+    its own would, and keeps the session's compilation cache (`tests/test_cache.py` checks that
+    the command line switches the user's on)."""
     import jax
 
     from jaxinterp._cli._main import main
@@ -120,38 +131,41 @@ def horse_log():
 LONGEST_FIRST = (
     "test_local_global.py",
     "test_notebooks.py",
+    "test_gradient_matrix.py",
     "test_interpolate.py",
+    "test_float32.py",
     "test_padding.py",
-    "test_memory.py",
+    "test_optimistix.py",
     "test_edge_lengths.py",
     "test_nothing_silent.py",
-    "test_float32.py",
+    "test_pose_blend.py",
+    "test_pose_ik.py",
     "test_deform_arap.py",
     "test_cli_resume.py",
-    "test_gradient_matrix.py",
     "test_sharding.py",
-    "test_lscm.py",
-    "test_baxter.py",
-    "test_align.py",
-    "test_cli.py",
-    "test_demo.py",
-    "test_blend.py",
-    "test_laplacian.py",
-    "test_properties.py",
-    "test_distortion.py",
-    "test_host_solve.py",
     "test_cache.py",
-    "test_pose_blend.py",
-    "test_keyframes.py",
-    "test_pose_ik.py",
-    "test_optimistix.py",
-    "test_cetm.py",
-    "test_flatten.py",
-    "test_implicit.py",
-    "test_cli_hostile.py",
-    "test_cli_errors.py",
+    "test_memory.py",
+    "test_baxter.py",
+    "test_scale.py",
     "test_programs.py",
+    "test_properties.py",
+    "test_flatten.py",
+    "test_mesh_limits.py",
+    "test_lscm.py",
+    "test_host_solve.py",
+    "test_cli_hostile.py",
+    "test_extrapolation.py",
+    "test_cli.py",
+    "test_blend.py",
+    "test_keyframes.py",
+    "test_demo.py",
     "test_cli_animate.py",
+    "test_laplacian.py",
+    "test_cli_errors.py",
+    "test_cetm.py",
+    "test_implicit.py",
+    "test_distortion.py",
+    "test_interrupts.py",
 )
 
 

@@ -165,9 +165,10 @@ def test_eager_batches_run_in_chunks(monkeypatch):
     from jaxinterp.realize._local_global import LocalGlobal
 
     V0, V1, F = pair("disk")
-    n_faces = F.shape[0]
+    whole_interp = Interpolator(V0, V1, F, programs=Programs(threads=1))
+    n_faces = whole_interp.padded.conn.F.shape[0]  # the chunks are of the padded frames
     ts = np.linspace(0.0, 1.0, 7)
-    whole = Interpolator(V0, V1, F, programs=Programs(threads=1)).solve(ts)  # one chunk
+    whole = whole_interp.solve(ts)  # one chunk
     assert _batching.chunks(7, n_faces, 2, 2 * n_faces) == (4, 2)  # the last one padded
     programs = Programs(threads=2, chunk_faces=2 * n_faces)  # 2 frames a chunk
     calls = []
@@ -180,6 +181,10 @@ def test_eager_batches_run_in_chunks(monkeypatch):
         np.testing.assert_allclose(np.asarray(chunked.stats[key]), np.asarray(value), atol=1e-12)
     failing = Interpolator(V0, V1, F, realize=LocalGlobal(max_steps=2), programs=programs)
     with pytest.raises(eqx.EquinoxRuntimeError, match=r"did not converge.*frames 0 to 1"):
+        failing(ts[:4])
+    one_frame_chunks = Programs(threads=2, chunk_faces=n_faces)
+    failing = Interpolator(V0, V1, F, realize=LocalGlobal(max_steps=2), programs=one_frame_chunks)
+    with pytest.raises(eqx.EquinoxRuntimeError, match=r"did not converge.*solving frame \d, t"):
         failing(ts[:4])
 
 

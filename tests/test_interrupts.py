@@ -51,8 +51,11 @@ def test_an_interrupted_wait_returns_once_the_program_has_finished():
     _SLOW["started"].clear()
     _SLOW["returned"].clear()
 
-    def interrupt():
+    waiting = threading.Event()
+
+    def interrupt():  # once the target runs and the caller has dispatched the program
         _SLOW["started"].wait(30)
+        waiting.wait(30)
         os.kill(os.getpid(), signal.SIGINT)
 
     sender = threading.Thread(target=interrupt)
@@ -60,7 +63,9 @@ def test_an_interrupted_wait_returns_once_the_program_has_finished():
     try:
         sender.start()
         with pytest.raises(KeyboardInterrupt):
-            finished(program(x))
+            out = program(x)
+            waiting.set()
+            finished(out)
             sender.join()  # a signal handled late is raised here, inside the block
         returned = list(_SLOW["returned"])
     finally:
