@@ -2,6 +2,7 @@
 process, with the compilation cache cold and then warm.
 
     .venv/bin/python benchmarks/bench_first_call.py [--sizes 1000 9000 50000] [--json PATH]
+        [--compiler-options '{"xla_cpu_use_fusion_emitters": false}'] [--package-root ROOT]
 
 For each size a generated pair (`ji.demo_mesh("figure", N)` and its Tutte embedding) is written
 to a temporary folder, and a worker process (a fresh interpreter, so nothing is compiled yet)
@@ -35,7 +36,7 @@ import tempfile
 import time
 
 
-def _worker(folder: pathlib.Path, cache: pathlib.Path) -> dict[str, float]:
+def _worker(folder: pathlib.Path, cache: pathlib.Path, options: dict | None) -> dict[str, float]:
     rows: dict[str, float] = {}
     tic = time.perf_counter()
     import jax
@@ -62,14 +63,16 @@ def _worker(folder: pathlib.Path, cache: pathlib.Path) -> dict[str, float]:
         rows[name] = time.perf_counter() - start
         return out
 
-    interp = timed("build", lambda: ji.Interpolator(V0, V1, F, realize="lscm"))
+    # `--compiler-options`: every interpolator's programs compiled with them (else the shared ones)
+    kw = {} if options is None else {"programs": ji.Programs(compiler_options=options)}
+    interp = timed("build", lambda: ji.Interpolator(V0, V1, F, realize="lscm", **kw))
     timed("first", lambda: interp(0.5))
     timed("second", lambda: interp(0.25))
     timed("batch16", lambda: interp(np.linspace(0, 1, 16)))
     timed("batch16 again", lambda: interp(np.linspace(0.01, 0.99, 16)))
     o0, o1 = pair["other0"], pair["other1"]
-    timed("other size", lambda: ji.Interpolator(o0.vertices, o1.vertices, o0.faces)(0.5))
-    arap = ji.Interpolator(V0, V1, F, realize="arap")
+    timed("other size", lambda: ji.Interpolator(o0.vertices, o1.vertices, o0.faces, **kw)(0.5))
+    arap = ji.Interpolator(V0, V1, F, realize="arap", **kw)
     timed("arap first", lambda: arap(0.5))
     steady = []
     for t in (0.3, 0.6, 0.7):
@@ -110,7 +113,9 @@ def _pair(folder: pathlib.Path, n_faces: int) -> int:
     return int(ji.load_mesh(folder / "source.obj").faces.shape[0])
 
 
-def _run_worker(folder: pathlib.Path, cache: pathlib.Path, root: str | None) -> dict[str, float]:
+def _run_worker(
+    folder: pathlib.Path, cache: pathlib.Path, root: str | None, options: str
+) -> dict[str, float]:
     """The worker in a fresh interpreter; `root`: another checkout whose `jaxinterp` it imports
     (to measure an earlier revision against this one in the same session)."""
     import os
@@ -118,7 +123,7 @@ def _run_worker(folder: pathlib.Path, cache: pathlib.Path, root: str | None) -> 
     env = dict(os.environ)
     if root is not None:
         env["PYTHONPATH"] = os.pathsep.join(filter(None, [root, env.get("PYTHONPATH")]))
-    cmd = [sys.executable, __file__, "--_worker", str(folder), str(cache)]
+    cmd = [sys.executable, __file__, "--_worker", str(folder), str(cache), options]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1800, env=env)
     if proc.returncode != 0:
         raise RuntimeError(f"worker failed:\n{proc.stderr[-3000:]}")
@@ -130,10 +135,17 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[1000, 9000, 50000])
     parser.add_argument("--json", type=pathlib.Path, default=None)
     parser.add_argument("--package-root", default=None, help="import jaxinterp from here")
-    parser.add_argument("--_worker", nargs=2, default=None, help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--compiler-options",
+        default="null",
+        help="XLA options for the frame programs, as JSON (ji.Programs(compiler_options=...)),"
+        " e.g. '{\"xla_cpu_use_fusion_emitters\": false}'",
+    )
+    parser.add_argument("--_worker", nargs=3, default=None, help=argparse.SUPPRESS)
     opts = parser.parse_args()
     if opts._worker:
-        print(json.dumps(_worker(pathlib.Path(opts._worker[0]), pathlib.Path(opts._worker[1]))))
+        folder, cache, options = opts._worker
+        print(json.dumps(_worker(pathlib.Path(folder), pathlib.Path(cache), json.loads(options))))
         return
 
     sys.path.insert(0, str(pathlib.Path(__file__).parent))
@@ -145,7 +157,7 @@ def main() -> None:
             folder, cache = pathlib.Path(tmp), pathlib.Path(tmp) / "xla"
             n_faces = _pair(folder, size)
             for state in ("cold", "warm"):
-                rows = _run_worker(folder, cache, opts.package_root)
+                rows = _run_worker(folder, cache, opts.package_root, opts.compiler_options)
                 results.append({"faces": n_faces, "cache": state, **rows})
                 igl_s = rows.get("igl.lscm", float("nan"))
                 first = rows["build"] + rows["first"]

@@ -22,7 +22,7 @@ drops the compiled programs and stops the threads (they are made again on the ne
 import concurrent.futures
 import threading
 import weakref
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Mapping
 from typing import Any, ClassVar
 
 import equinox as eqx
@@ -61,6 +61,12 @@ class Programs:
       runs every mesh at its own size (one compilation per mesh size). Default `Buckets()`:
       steps of about 1.26 (`docs/performance.md` measures what a frame costs padded and what a
       second mesh saves). Realizations that do not declare `pads` are never padded.
+    - `compiler_options`: XLA options for every frame program these programs compile
+      (`jax.jit(..., compiler_options=...)`); default `None`, XLA's defaults. On the CPU,
+      `{"xla_cpu_use_fusion_emitters": False}` (XLA's element-wise emitters) trades steady
+      speed for compile time: first frames compile faster and later frames run somewhat slower
+      (`docs/performance.md`, "The first call", measures both). An option XLA does not know
+      fails the first frame with XLA's "No such compile option".
 
     Pass one to `Interpolator(..., programs=...)` to keep an interpolator's programs apart from
     the others'; `Programs.shared()` is the one every other interpolator uses.
@@ -75,6 +81,7 @@ class Programs:
         threads: int | None = None,
         chunk_faces: int = CHUNK_FACES,
         padding: Buckets | None = Buckets(),
+        compiler_options: Mapping[str, str | bool | int | float] | None = None,
     ):
         if int(max_size) < 1:
             raise ValueError(f"max_size must be at least 1, got {max_size}")
@@ -82,6 +89,15 @@ class Programs:
             raise ValueError(f"threads must be at least 1, got {threads}")
         if padding is not None and not isinstance(padding, Buckets):
             raise ValueError(f"padding must be a jaxinterp.Buckets or None, got {padding!r}")
+        if compiler_options is not None and not (
+            isinstance(compiler_options, Mapping)
+            and all(isinstance(k, str) for k in compiler_options)
+        ):
+            raise ValueError(
+                "compiler_options must be a mapping of XLA option names to values, got"
+                f" {compiler_options!r}"
+            )
+        self.compiler_options = None if compiler_options is None else dict(compiler_options)
         self.max_size = int(max_size)
         self.padding = padding
         self.chunk_faces = int(chunk_faces)
@@ -212,7 +228,9 @@ class Programs:
                 if run is None:
                     if len(self._compiled) >= self.max_size:
                         del self._compiled[next(iter(self._compiled))]
-                    run = self._compiled[key] = _compile(fn, treedef, dynamic, static)
+                    run = self._compiled[key] = _compile(
+                        fn, treedef, dynamic, static, self.compiler_options
+                    )
         return run
 
 
@@ -243,8 +261,11 @@ class _FrameThreads(concurrent.futures.ThreadPoolExecutor):
                     self.shutdown(wait=False)
 
 
-def _compile(fn: Callable, treedef, dynamic: tuple[bool, ...], static: tuple) -> Callable:
-    """`jax.jit` of `fn` over the array leaves of an interpolator of this structure.
+def _compile(
+    fn: Callable, treedef, dynamic: tuple[bool, ...], static: tuple, options: dict | None = None
+) -> Callable:
+    """`jax.jit` of `fn` over the array leaves of an interpolator of this structure, with the
+    XLA compiler `options`.
 
     Its run-time checks are returned by the program as a status (`jaxinterp.solve._checks`:
     functionalized by `checkify`, recorded while this program is traced), not host callbacks,
@@ -259,7 +280,7 @@ def _compile(fn: Callable, treedef, dynamic: tuple[bool, ...], static: tuple) ->
         leaves = [next(a) if d else next(s) for d in dynamic]
         return fn(jax.tree.unflatten(treedef, leaves), t)
 
-    plain = jax.jit(run)
+    plain = jax.jit(run, compiler_options=options)
     if ON_ERROR != "raise":
         return plain
     checks = Checks()
@@ -268,7 +289,9 @@ def _compile(fn: Callable, treedef, dynamic: tuple[bool, ...], static: tuple) ->
         with recording(checks):
             return run(arrays, t)
 
-    program = jax.jit(checkify.checkify(recorded, errors=checkify.user_checks))
+    program = jax.jit(
+        checkify.checkify(recorded, errors=checkify.user_checks), compiler_options=options
+    )
     refused: set[tuple] = set()  # the argument shapes whose checks checkify refused
 
     def call(arrays, t):

@@ -167,3 +167,19 @@ def test_clear_while_a_batch_runs_in_another_thread(pair):
     assert frame_threads()  # new threads for the next batch
     programs.clear()
     worker.join()
+
+
+def test_compiler_options_reach_xla(pair):
+    # The frames compiled with XLA's element-wise emitters are the default ones (to rounding);
+    # an option XLA does not know fails the frame with XLA's own message, so the options reach
+    # its compiler; a mapping is required.
+    V0, V1, F = pair
+    ts = np.array([0.2, 0.7])
+    lean = ji.Programs(compiler_options={"xla_cpu_use_fusion_emitters": False})
+    X = np.asarray(ji.Interpolator(V0, V1, F, programs=lean)(ts))
+    np.testing.assert_allclose(X, np.asarray(ji.Interpolator(V0, V1, F)(ts)), atol=1e-12)
+    unknown = ji.Programs(compiler_options={"xla_no_such_option": 1})
+    with pytest.raises(Exception, match="No such compile option: 'xla_no_such_option'"):
+        ji.Interpolator(V0, V1, F, programs=unknown)(0.5)
+    with pytest.raises(ValueError, match="compiler_options must be a mapping"):
+        ji.Programs(compiler_options=["xla_cpu_use_fusion_emitters"])
