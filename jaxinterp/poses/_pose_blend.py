@@ -28,7 +28,13 @@ from ..geometry._intrinsic import edge_lengths
 from ..geometry._scale import working_scale
 from ..geometry._soup import soup_triangles
 from ..realize import AbstractRealization, Baxter, realization, registry
-from ..realize._align import _rotate, area_centroid, lumped_areas, rotation_angle
+from ..realize._align import (
+    _centred_angle,
+    _rotate,
+    area_centroid,
+    lumped_areas,
+    rotation_angle,
+)
 from ..realize._baxter import blend_poses as baxter_blend_poses
 from ..solve import _memory
 from ..solve._checks import error_if
@@ -303,8 +309,9 @@ def _frame(pb: PoseBlend, w: Array):
         X, stats = pb.realization(view, jnp.zeros((), dtype=ref.dtype))
     centroids = jax.vmap(area_centroid, in_axes=(0, None))(poses, F)
     c = jnp.tensordot(w, centroids, 1)
-    phi = rotation_angle(X, ref, F, lumped_areas(ref, F))
-    X = _rotate(X - area_centroid(X, F), jnp.dot(w, Theta) - phi) + c
+    c_X = area_centroid(X, F)
+    phi = _centred_angle(X - c_X, ref - area_centroid(ref, F), lumped_areas(ref, F))
+    X = _rotate(X - c_X, jnp.dot(w, Theta) - phi) + c
     return Frame(vertices=X * s, stats=stats)
 
 
