@@ -25,7 +25,7 @@ from typing import Any
 from . import _run_record
 from ._args import BLENDS, _positive_float, _positive_int
 from ._batches import _frame_writer, _run_interpolation
-from ._figures import _error_figures, _save_figure, _write_animation
+from ._figures import _error_figures, _fixed_axes, _save_figure, _write_animation
 from ._inputs import (
     InputError,
     _check_exists,
@@ -119,10 +119,9 @@ def _errors(kf, keys, X, ts, F, spline):
 def _curves(out, keys, X, ts, times, F, title):
     import numpy as np
 
-    from ..plot._common import distortion as _distortion, figure
+    from ..plot._common import distortion as _distortion
 
-    fig = figure(figsize=(11.0, 3.8), layout="constrained")
-    axes = fig.subplots(1, 2)
+    fig, axes = _fixed_axes((11.0, 3.8), 2, (0.75, 0.12, 0.5, 0.4), 0.75)
     lK, lD = [], []
     for Vt in X:
         K, D = _distortion(keys[0], Vt, F)

@@ -41,15 +41,34 @@ def _save_figure(fig, path: pathlib.Path) -> None:
         fig.savefig(tmp, dpi=110, format="png")
 
 
+def _fixed_axes(figsize: tuple[float, float], n: int, margins: tuple[float, float, float, float],
+                wspace: float):  # fmt: skip
+    """A Figure of `n` Axes side by side at fixed positions: `margins` (left, right, bottom,
+    top) in inches from the figure's edges, `wspace` inches between the Axes. The command line's
+    figures have a known content (labels, titles, colour bars), so that a fixed layout fits
+    them; matplotlib's constrained layout would measure every text of the figure in an extra
+    draw before each `savefig`."""
+    from ..plot._common import figure
+
+    w, h = figsize
+    left, right, bottom, top = margins
+    fig = figure(figsize=figsize)
+    axes = fig.subplots(1, n)
+    width = (w - left - right - (n - 1) * wspace) / n
+    fig.subplots_adjust(
+        left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h,
+        wspace=wspace / width,
+    )  # fmt: skip
+    return fig, axes
+
+
 def _error_figures(record, X, F, K, D, mid: int, texture_from, args, titles: tuple[str, str, str]):
     """errors.png (the texture of `texture_from`, `|K_err|`, `|D_err|` of frame `mid`, on the
     run's scale) and histograms.png, into the run's temporary folder. `titles`: the texture
     panel's, the figure's, and the frame's (`"frame 3 (t = 0.5)"`)."""
     from .. import plot as _plot
-    from ..plot._common import figure
 
-    fig = figure(figsize=(13.0, 4.2), layout="constrained")
-    axes = fig.subplots(1, 3)
+    fig, axes = _fixed_axes((13.0, 4.2), 3, (0.05, 0.1, 0.08, 0.58), 0.1)
     texture_title, title, frame_title = titles
     _plot.frame_errors(X[mid], F, None, ax=axes[0], texture_from=texture_from, title=texture_title)
     for ax, E, name in ((axes[1], K, "|K_err|"), (axes[2], D, "|D_err|")):
@@ -57,8 +76,18 @@ def _error_figures(record, X, F, K, D, mid: int, texture_from, args, titles: tup
         _plot.frame_errors(X[mid], F, E[mid], ax=ax, title=name, vmin=0.0, vmax=hi)
     fig.suptitle(f"{title}: {frame_title}")
     _save_figure(fig, record.tmp / "errors.png")
-    fig = _plot.error_histograms(K[mid], D[mid], title=frame_title)
+    _, axes = _fixed_axes((8.0, 3.2), 2, (0.7, 0.12, 0.5, 0.55), 0.75)
+    fig = _plot.error_histograms(K[mid], D[mid], title=frame_title, axes=axes)
     _save_figure(fig, record.tmp / "histograms.png")
+
+
+def _curves_figure(record, V0, V1, X, ts, F, title: str) -> None:
+    """curves.png (`jaxinterp.plot.distortion_curves`), into the run's temporary folder."""
+    from .. import plot as _plot
+
+    _, axes = _fixed_axes((9.0, 3.6), 2, (0.75, 0.12, 0.5, 0.55), 0.75)
+    fig = _plot.distortion_curves(V0, V1, X, ts, F, title=title, axes=axes)
+    _save_figure(fig, record.tmp / "curves.png")
 
 
 def _write_animation(record, name, X, F, K, D, V0, titles, args) -> None:

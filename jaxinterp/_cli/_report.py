@@ -39,17 +39,34 @@ def _number(x: Any) -> Any:
 
 
 def _errors_of_frames(V0, V1, frames, F):
-    """Per-frame (|K_err|, |D_err|, flipped) as NumPy arrays, `(T, F)` each."""
+    """Per-frame (|K_err|, |D_err|, flipped) as NumPy arrays, `(T, F)` each.
+
+    One program over all frames, whose run-time checks (a non-finite vertex) are a status it
+    returns (`jaxinterp.solve._checks`, through `checkify`) rather than host callbacks, so that
+    JAX's persistent compilation cache keeps it for the next run; a failed check raises
+    `CheckFailed` with its message."""
     jax = _jax()
     import numpy as np
+    from jax.experimental import checkify
 
     import jaxinterp as ji
 
-    def one(Vt):
-        K_err, D_err = ji.distortion_error(V0, V1, Vt, F)
-        return jax.numpy.abs(K_err), jax.numpy.abs(D_err), ji.flipped_faces(Vt, F)
+    from ..solve._checks import Checks, recording
 
-    K, D, flip = jax.jit(jax.vmap(one))(jax.numpy.asarray(frames))
+    checks = Checks()
+
+    def errors(V0, V1, X, F):
+        def one(Vt):
+            K_err, D_err = ji.distortion_error(V0, V1, Vt, F)
+            return jax.numpy.abs(K_err), jax.numpy.abs(D_err), ji.flipped_faces(Vt, F)
+
+        with recording(checks):
+            return jax.vmap(one)(X)
+
+    program = jax.jit(checkify.checkify(errors, errors=checkify.user_checks))
+    jnp = jax.numpy
+    error, (K, D, flip) = program(jnp.asarray(V0), jnp.asarray(V1), jnp.asarray(frames), F)
+    checks.raise_if_failed(error)
     return np.asarray(K), np.asarray(D), np.asarray(flip)
 
 

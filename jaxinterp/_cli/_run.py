@@ -20,7 +20,7 @@ from typing import Any
 
 from . import _run_record
 from ._batches import _frame_writer, _run_interpolation
-from ._figures import _error_figures, _save_figure, _write_animation
+from ._figures import _curves_figure, _error_figures, _write_animation
 from ._inputs import (
     InputError,
     _check_exists,
@@ -221,10 +221,7 @@ def _interpolate_into(
             record, X, F, K, D, mid, V0, args, (f"texture, {when}", title, f"frame {mid} ({when})")
         )
         if len(ts) >= 2:
-            from .. import plot as _plot
-
-            fig = _plot.distortion_curves(V0, V1, X, ts, F, title=title)
-            _save_figure(fig, record.tmp / "curves.png")
+            _curves_figure(record, V0, V1, X, ts, F, title)
         record.commit(figures)
     if animation:
         titles = [f"t = {t:.3f}" for t in ts]
