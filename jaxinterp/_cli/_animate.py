@@ -25,7 +25,13 @@ from typing import Any
 from . import _run_record
 from ._args import BLENDS, _positive_float, _positive_int
 from ._batches import _frame_writer, _run_interpolation
-from ._figures import _error_figures, _fixed_axes, _save_figure, _write_animation
+from ._figures import (
+    _error_figures,
+    _fixed_axes,
+    _preload_plotting,
+    _save_figure,
+    _write_animation,
+)
 from ._inputs import (
     InputError,
     _check_exists,
@@ -226,6 +232,8 @@ def _animate_into(
 
     write_batch = _frame_writer(record, frame_names, X, F_file, "animation")
     progress = sys.stderr.isatty() if args.progress is None else args.progress
+    if figures or animation:
+        _preload_plotting()  # matplotlib imported while JAX loads and runs the frame programs
     start = time.perf_counter()
     _, stats = _run_interpolation(
         _Solver(kf, keys[0]), ts, args.batch, progress, todo=todo, on_batch=write_batch,

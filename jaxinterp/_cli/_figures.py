@@ -10,6 +10,32 @@ place by the run's record.
 from __future__ import annotations
 
 import pathlib
+import threading
+
+
+def _preload_plotting() -> threading.Thread:
+    """Imports what the figures and the animation draw with (matplotlib's Figure, Agg canvas,
+    collections, colour maps, tick formatters; Pillow) in a background thread, started before
+    the frames are solved: JAX releases the GIL while it loads and runs the frame programs, so
+    that matplotlib is ready when the figures start. The figures' own imports wait for a module
+    this thread is importing (Python's import locks); a failed import here is ignored (the
+    figures import again, and report it)."""
+
+    def work() -> None:
+        try:
+            import matplotlib.backends.backend_agg  # noqa: F401
+            import matplotlib.cm  # noqa: F401
+            import matplotlib.collections  # noqa: F401
+            import matplotlib.colors  # noqa: F401
+            import matplotlib.figure  # noqa: F401
+            import matplotlib.ticker  # noqa: F401
+            import PIL.Image  # noqa: F401
+        except Exception:  # noqa: BLE001 (the figures import again and report it)
+            pass
+
+    thread = threading.Thread(target=work, name="jaxinterp-preload-plotting", daemon=True)
+    thread.start()
+    return thread
 
 
 def _color_max(E, args) -> float | None:

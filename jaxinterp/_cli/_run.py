@@ -20,7 +20,7 @@ from typing import Any
 
 from . import _run_record
 from ._batches import _frame_writer, _run_interpolation
-from ._figures import _curves_figure, _error_figures, _write_animation
+from ._figures import _curves_figure, _error_figures, _preload_plotting, _write_animation
 from ._inputs import (
     InputError,
     _check_exists,
@@ -172,6 +172,8 @@ def _interpolate_into(
 
     write_batch = _frame_writer(record, frame_names, X, F_file, "interpolation")
     progress = sys.stderr.isatty() if args.progress is None else args.progress
+    if figures or animation:
+        _preload_plotting()  # matplotlib imported while JAX loads and runs the frame programs
     t_start = time.perf_counter()
     _, new_stats = _run_interpolation(
         interp, ts, args.batch, progress, todo=todo, on_batch=write_batch, done=len(done)

@@ -112,15 +112,26 @@ def save_animation(
             cax = fig.add_axes((size / fig.get_figwidth() - 0.02, 0.1, 0.035, 0.75))
             sm = ScalarMappable(norm=norm, cmap=cm)
             _colors.colorbar(fig, sm, vals.ravel(), label, vmin is None or vmax is None, cax=cax)
-    title = ax.set_title("")
+    title = ax.set_title("", y=1.0)  # at the top of the Axes (switched off: no ticks to avoid)
+    canvas = cast(Any, fig.canvas)
+    background: list[Any] = []  # what every frame shares: the colour bar, drawn once
 
     def render(i: int) -> np.ndarray:
-        coll.set_verts(X[i][Fi])
+        if i:  # frame 0's faces are the collection's own
+            coll.set_verts(X[i][Fi])
         colors = _colors.face_colors(None if vals is None else vals[i], parity, cm, norm, n_faces)
         coll.set_facecolor(cast(Any, colors))
+        if not background:  # the figure without the faces and the title, kept for every frame
+            coll.set_visible(False)
+            canvas.draw()
+            coll.set_visible(True)
+            background.append(canvas.copy_from_bbox(fig.bbox))
+        else:
+            canvas.restore_region(background[0])
         title.set_text(titles[i] if titles is not None else f"frame {i + 1}/{T}")
-        fig.canvas.draw()
-        return np.asarray(cast(Any, fig.canvas).buffer_rgba())[..., :3].copy()
+        ax.draw_artist(coll)
+        ax.draw_artist(title)
+        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
     from ..inputs._atomic import atomic_path  # (`jaxinterp.inputs` imports JAX: only now)
 

@@ -100,7 +100,9 @@ def frame_errors(
     ax.add_collection(coll)
     _common.set_extent(ax, V)
     if title is not None:
-        ax.set_title(title)
+        # at the top of the Axes, as matplotlib would place it over Axes that are switched off,
+        # without measuring their (hidden) ticks at every draw
+        ax.set_title(title, y=1.0)
     if mappable is not None and colorbar and vals is not None:
         free = vmin is None or vmax is None
         _colors.colorbar(fig, mappable, vals, label, free, ax=ax, shrink=0.85)
