@@ -29,6 +29,7 @@ import pathlib
 import sys
 
 from ._args import PROG
+from ._collector import collector_off, frozen_at_exit
 from ._inputs import InputError, _jax, _one_line
 from ._interrupts import INTERRUPTED, Interrupts
 from ._parser import build_parser
@@ -52,25 +53,29 @@ def _run_demo(args: argparse.Namespace) -> int:
 
 
 def _run_command(args: argparse.Namespace) -> int:
-    """Runs the subcommand `args.command`; returns its exit status."""
-    if args.command == "interpolate":
-        from ._run import interpolate
+    """Runs the subcommand `args.command`; returns its exit status. `demo` (many programs
+    traced in one run) keeps the garbage collector on; the others run without it
+    (`_collector.collector_off`)."""
+    if args.command == "demo":
+        return _run_demo(args)
+    with collector_off():
+        if args.command == "interpolate":
+            from ._run import interpolate
 
-        return interpolate(args)
-    if args.command == "report":
-        from ._report import report
+            return interpolate(args)
+        if args.command == "report":
+            from ._report import report
 
-        return report(args)
-    if args.command == "animate":
+            return report(args)
         from ._animate import animate
 
         return animate(args)
-    return _run_demo(args)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the `jaxinterp` command line; returns the exit status."""
     args = build_parser().parse_args(argv)
+    frozen_at_exit()
     interrupts = Interrupts()
     try:
         with interrupts.installed():

@@ -100,7 +100,7 @@ def save_animation(
     _common.set_extent(ax, X.reshape(-1, 2))
     edge = (0.1, 0.1, 0.1, 0.35) if n_faces < 3000 else "face"
     coll = PolyCollection(X[0][Fi], edgecolors=edge, linewidths=0.3 if n_faces < 3000 else 0.0)
-    ax.add_collection(coll)
+    ax.add_collection(coll, autolim=False)  # the limits are fixed: no polygon measured
     cm = norm = None
     if vals is not None:
         lo, hi = _colors.limits(vals.ravel(), vmin, vmax)
@@ -141,7 +141,9 @@ def save_animation(
             from PIL import Image
 
             images = [Image.fromarray(render(i)) for i in range(T)]
-            images = [im.quantize(colors=255, method=Image.Quantize.MEDIANCUT) for im in images]
+            # a palette of 255 colours per frame (fast octree: a smoother colour bar than
+            # median cut, at a fraction of its time)
+            images = [im.quantize(colors=255, method=Image.Quantize.FASTOCTREE) for im in images]
             images[0].save(
                 tmp,
                 format="GIF",

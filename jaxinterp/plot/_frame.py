@@ -97,7 +97,10 @@ def frame_errors(
             mappable.set_array(vals)
     else:
         coll.set_facecolor(cast(Any, _colors.face_colors(None, parity, None, None, n_faces)))
-    ax.add_collection(coll)
+    # the data limits from the faces' vertices: matplotlib's own (autolim) would measure every
+    # polygon's path, and set_extent fixes the view anyway
+    ax.add_collection(coll, autolim=False)
+    ax.update_datalim(V[F].reshape(-1, 2))
     _common.set_extent(ax, V)
     if title is not None:
         # at the top of the Axes, as matplotlib would place it over Axes that are switched off,
