@@ -287,3 +287,46 @@ def test_demo_runs_the_full_demo(tmp_path, monkeypatch, capsys):
     assert "the table" in capsys.readouterr().out
     assert main(["demo", "--out", str(tmp_path / "e"), "--deformation", "arap"]) == 0
     assert calls[-1] == (tmp_path / "e", 1000, 9, "arap")  # the demo's own default frame count
+
+
+def test_commands_run_without_the_garbage_collector_and_leave_it_as_it_was():
+    """`collector_off` (around every command but `demo`): no automatic collection within, the
+    collector's state restored after, and the cyclic garbage of the block collected by the
+    next collection (handed to the oldest generation, not frozen); a caller's own frozen
+    objects stay frozen."""
+    import gc
+    import weakref
+
+    from jaxinterp._cli._collector import collector_off
+
+    class Node:
+        pass
+
+    assert gc.isenabled()
+    with collector_off():
+        assert not gc.isenabled()
+        node = Node()
+        node.cycle = node
+        ref = weakref.ref(node)
+        del node
+        kept = [[] for _ in range(10**4)]  # enough to trigger automatic collections
+        assert ref() is not None
+        del kept
+    assert gc.isenabled() and gc.get_freeze_count() == 0
+    gc.collect()
+    assert ref() is None
+    gc.disable()
+    try:
+        with collector_off():
+            pass
+        assert not gc.isenabled()  # off before, off after
+    finally:
+        gc.enable()
+    gc.freeze()
+    try:
+        frozen = gc.get_freeze_count()
+        with collector_off():
+            pass
+        assert gc.get_freeze_count() == frozen
+    finally:
+        gc.unfreeze()
