@@ -262,6 +262,36 @@ def test_save_animation_gif(pair, frames, tmp_path):
         assert im.n_frames == len(ts)
 
 
+def test_each_animation_frame_is_the_frame_drawn_alone(pair, tmp_path):
+    """The frames after the first restore the shared parts (the colour bar) and draw their own
+    faces and title: each is the image of that frame drawn alone, nothing left of the one
+    before. The frames share their bounding box (the source and its mirror image), so that the
+    frame drawn alone has the animation's limits."""
+    from PIL import Image
+
+    V0, _, F = pair
+    V0 = np.asarray(V0)
+    mirror = V0.copy()
+    mirror[:, 0] = V0[:, 0].min() + V0[:, 0].max() - V0[:, 0]
+    X = np.stack([V0, mirror, V0])
+    values = np.abs(np.random.default_rng(3).normal(size=(3, len(F))))
+    kwargs = dict(vmin=0.0, vmax=float(values.max()), dpi=40)
+    titles = ["first", "second", "third"]
+    plot.save_animation(X, F, tmp_path / "all.gif", values=values, titles=titles, **kwargs)
+
+    def rgb(path, i):
+        with Image.open(path) as im:
+            im.seek(i)
+            return np.asarray(im.convert("RGB"))
+
+    for i in (1, 2):
+        alone = tmp_path / f"alone{i}.gif"
+        plot.save_animation(X[i : i + 1], F, alone, values=values[i : i + 1],
+                            titles=titles[i : i + 1], **kwargs)  # fmt: skip
+        np.testing.assert_array_equal(rgb(tmp_path / "all.gif", i), rgb(alone, 0))
+    assert not np.array_equal(rgb(tmp_path / "all.gif", 0), rgb(tmp_path / "all.gif", 1))
+
+
 def test_save_animation_errors(pair, frames, tmp_path, monkeypatch):
     _, _, F = pair
     _, X = frames
