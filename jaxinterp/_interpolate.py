@@ -51,7 +51,13 @@ from ._validation import (
     t_range,
 )
 from ._working import working
-from .blend._blend import Blend, blend_jacobians, check_blend, face_jacobians
+from .blend._blend import (
+    Blend,
+    blend_jacobians,
+    check_blend,
+    face_jacobians,
+    face_jacobians_host,
+)
 from .geometry import Mesh, check_pair, check_same_faces, validate_faces
 from .geometry._connectivity import Connectivity, connectivity
 from .geometry._soup import soup_triangles
@@ -166,7 +172,10 @@ class Interpolator(eqx.Module):
         # traced into the caller's program, which padding would only enlarge.
         padding = pads(self.realization, self.align) and not is_traced(*jax.tree.leaves(self.conn))
         self.padded = pad_connectivity(self.conn, buckets) if buckets and padding else None
-        if self.padded is None:
+        if not is_traced(V0, V1):  # NumPy: no set-up program to compile
+            J = face_jacobians_host(np.asarray(V0), np.asarray(V1), np.asarray(self.conn.F))
+            self.J = to_device(J)
+        elif self.padded is None:
             self.J = face_jacobians(self.V0, self.V1, self.conn.F)
         else:
             self.J = padded_jacobians(self.V0, self.V1, np.asarray(F), self.padded)
@@ -317,29 +326,34 @@ def _frame(interp: Interpolator, t: Float[Array, ""]) -> Frame:
     return Frame(vertices=X * s + ((1 - t) * c0 + t * c1), stats=stats)
 
 
-def _checked_frame(interp: Interpolator, t: Float[Array, ""], raise_non_finite: bool) -> Frame:
+def _checked_frame(
+    interp: Interpolator, t: Float[Array, ""], raise_non_finite: bool, check_t: bool = True
+) -> Frame:
     """`_frame` with its run-time checks: `t` inside the blend's range (before the solve, so
-    that its message comes first), and the frame's finiteness (`_check_finite`)."""
-    t = check_time_traced(working(interp)[0], t)
+    that its message comes first; `check_t=False` for a concrete `t`, which `solve` has checked
+    against `t_range()` on the host), and the frame's finiteness (`_check_finite`)."""
+    if check_t:
+        t = check_time_traced(working(interp)[0], t)
     frame = _frame(interp, t)
     X, stats = _check_finite(interp.realization, frame.vertices, frame.stats, raise_non_finite)
     return Frame(vertices=X, stats=stats)
 
 
-def _frames(interp: Interpolator, t, raise_non_finite: bool = True) -> Frame:
+def _frames(interp: Interpolator, t, raise_non_finite: bool = True, check_t: bool = True) -> Frame:
     """The frame at a scalar `t`, or the `vmap`-ed frames of a 1-D `t`."""
     t = jnp.asarray(t)  # traced: free
+    frame = functools.partial(_checked_frame, raise_non_finite=raise_non_finite, check_t=check_t)
     if t.ndim == 0:
-        return _checked_frame(interp, t, raise_non_finite)
-    frame = functools.partial(_checked_frame, raise_non_finite=raise_non_finite)
+        return frame(interp, t)
     return jax.vmap(frame, in_axes=(None, 0))(interp, t)
 
 
 #: The frames of a concrete call: a non-finite frame is reported after the call, by frame
 #: (`_raise_if_not_finite`), not by a check inside the compiled program (unless equinox's
-#: `EQX_ON_ERROR` asks for NaN frames, no check, or a breakpoint there).
+#: `EQX_ON_ERROR` asks for NaN frames, no check, or a breakpoint there); `t` was checked
+#: against the blend's range before the call (`check_extrapolation`).
 _HOST_CHECKS = ON_ERROR == "raise"
-_frames_eager = functools.partial(_frames, raise_non_finite=not _HOST_CHECKS)
+_frames_eager = functools.partial(_frames, raise_non_finite=not _HOST_CHECKS, check_t=False)
 _frame_or_raise = functools.partial(_checked_frame, raise_non_finite=True)
 
 

@@ -32,6 +32,7 @@ from jax.experimental import checkify
 
 from ._batching import CHUNK_FACES, concatenate, in_chunks
 from ._padding import Buckets
+from ._program_store import Entry, ProgramStore, store_folder
 from ._runtime_errors import (
     CALLBACK_LOG,
     ON_ERROR,
@@ -40,7 +41,8 @@ from ._runtime_errors import (
     finished,
     readable,
 )
-from .solve._checks import Checks, recording
+from .solve._checks import Checks, flatten_error, recording
+from .solve._ffi import registered_targets
 from .solve._host_solve import host_threads
 
 
@@ -67,6 +69,11 @@ class Programs:
       speed for compile time: first frames compile faster and later frames run somewhat slower
       (`docs/performance.md`, "The first call", measures both). An option XLA does not know
       fails the first frame with XLA's "No such compile option".
+    - `store`: keep the frame programs traced here, and load those that an earlier process
+      traced, in the folder `jaxinterp-programs` of JAX's persistent compilation cache
+      (`jaxinterp.use_compilation_cache`), so that a warm first frame neither traces nor
+      lowers its program (`jaxinterp._program_store`, which says what its key covers);
+      used only while that cache is on. Remove the folder to clear it.
 
     Pass one to `Interpolator(..., programs=...)` to keep an interpolator's programs apart from
     the others'; `Programs.shared()` is the one every other interpolator uses.
@@ -82,6 +89,7 @@ class Programs:
         chunk_faces: int = CHUNK_FACES,
         padding: Buckets | None = Buckets(),
         compiler_options: Mapping[str, str | bool | int | float] | None = None,
+        store: bool = True,
     ):
         if int(max_size) < 1:
             raise ValueError(f"max_size must be at least 1, got {max_size}")
@@ -98,6 +106,8 @@ class Programs:
                 f" {compiler_options!r}"
             )
         self.compiler_options = None if compiler_options is None else dict(compiler_options)
+        self.store = bool(store)
+        self._store: ProgramStore | None = None
         self.max_size = int(max_size)
         self.padding = padding
         self.chunk_faces = int(chunk_faces)
@@ -229,9 +239,18 @@ class Programs:
                     if len(self._compiled) >= self.max_size:
                         del self._compiled[next(iter(self._compiled))]
                     run = self._compiled[key] = _compile(
-                        fn, treedef, dynamic, static, self.compiler_options
+                        fn, treedef, dynamic, static, self.compiler_options, self._program_store()
                     )
         return run
+
+    def _program_store(self) -> ProgramStore | None:
+        """The store of the compilation cache's folder now (`store`), else `None`."""
+        folder = store_folder() if self.store else None
+        if folder is None:
+            return None
+        if self._store is None or self._store.folder != folder:
+            self._store = ProgramStore(folder)
+        return self._store
 
 
 class _FrameThreads(concurrent.futures.ThreadPoolExecutor):
@@ -262,17 +281,25 @@ class _FrameThreads(concurrent.futures.ThreadPoolExecutor):
 
 
 def _compile(
-    fn: Callable, treedef, dynamic: tuple[bool, ...], static: tuple, options: dict | None = None
+    fn: Callable,
+    treedef,
+    dynamic: tuple[bool, ...],
+    static: tuple,
+    options: dict | None = None,
+    store: ProgramStore | None = None,
 ) -> Callable:
     """`jax.jit` of `fn` over the array leaves of an interpolator of this structure, with the
     XLA compiler `options`.
 
     Its run-time checks are returned by the program as a status (`jaxinterp.solve._checks`:
-    functionalized by `checkify`, recorded while this program is traced), not host callbacks,
-    so that JAX's persistent compilation cache can keep it; a failed check raises `CheckFailed`
-    with its message after the call. Where checkify cannot functionalize a program (it refuses a
-    `vmap`-ed `while_loop`: the batches of the iterative realizations and solvers), that shape
-    runs a program with `equinox.error_if`, as do all of them in equinox's other
+    functionalized by `checkify`, recorded while the program of each argument shape is traced),
+    not host callbacks, so that JAX's persistent compilation cache can keep it; a failed check
+    raises `CheckFailed` with its message after the call. With a `store`
+    (`jaxinterp._program_store`), each shape's program is loaded from it, or traced, exported
+    and stored, and runs as the exported program. Where checkify cannot functionalize a program
+    (it refuses a `vmap`-ed `while_loop`: the batches of the iterative realizations and
+    solvers), the calls of that kind (every batch, or every single frame) run a program with
+    `equinox.error_if` without trying again, as do all of them in equinox's other
     `EQX_ON_ERROR` modes (the checks act inside the program)."""
 
     def run(arrays, t):
@@ -283,29 +310,91 @@ def _compile(
     plain = jax.jit(run, compiler_options=options)
     if ON_ERROR != "raise":
         return plain
-    checks = Checks()
-
-    def recorded(arrays, t):
-        with recording(checks):
-            return run(arrays, t)
-
-    program = jax.jit(
-        checkify.checkify(recorded, errors=checkify.user_checks), compiler_options=options
-    )
-    refused: set[tuple] = set()  # the argument shapes whose checks checkify refused
+    checked: dict[tuple, Callable] = {}  # by the arguments' shapes and dtypes
+    refused: set[int] = set()  # `ndim(t)` of the calls whose checks checkify refused
+    lock = threading.Lock()
 
     def call(arrays, t):
-        shapes = (np.shape(t), *(x.shape for x in arrays))
-        if shapes not in refused:
-            try:
-                error, out = program(arrays, t)
-            except ValueError as err:  # raised while tracing, before anything ran
-                if "Checkify does not support" not in str(err):
-                    raise
-                refused.add(shapes)
-            else:
-                checks.raise_if_failed(error)
-                return out
-        return plain(arrays, t)
+        kind = np.ndim(t)
+        if kind in refused:
+            return plain(arrays, t)
+        avals = tuple((np.shape(x), str(x.dtype)) for x in (t, *arrays))
+        program = checked.get(avals)
+        if program is None:
+            with lock:
+                program = checked.get(avals)
+                if program is None and kind not in refused:
+                    try:
+                        program = checked[avals] = _checked(
+                            fn, run, treedef, static, arrays, t, avals, options, store
+                        )
+                    except ValueError as err:  # raised while tracing, before anything ran
+                        if "Checkify does not support" not in str(err):
+                            raise
+                        refused.add(kind)
+            if program is None:
+                return plain(arrays, t)
+        return program(arrays, t)
 
     return call
+
+
+def _checked(fn, run, treedef, static, arrays, t, avals, options, store) -> Callable:
+    """The checked program of one argument shape: `call(arrays, t)` gives the frames, or
+    raises `CheckFailed`. Its flat results are the error's arrays, then the frames'."""
+    key = None if store is None else store.key(fn, treedef, static, avals, options, ON_ERROR)
+    entry = None if key is None else store.load(key)
+    if entry is None:
+        checks, layout = Checks(), {}
+
+        def recorded(arrays, t):
+            with recording(checks):
+                return run(arrays, t)
+
+        program = checkify.checkify(recorded, errors=checkify.user_checks)
+
+        def flat(arrays, t):
+            error, out = program(arrays, t)
+            errors, layout["error"] = flatten_error(error)
+            leaves = jax.tree.leaves(out)
+            # The frames' structure as an instance with 0 leaves: a tree structure itself does
+            # not survive pickling (equinox's modules compare their sentinels by identity).
+            layout["out"] = jax.tree.map(lambda _: 0, out)
+            layout["n_error"] = len(errors)
+            return (*errors, *leaves)
+
+        runner = jax.jit(flat, compiler_options=options)
+        if key is not None:
+            exported = _export(flat, arrays, t)
+            if exported is not None:
+                entry = Entry(exported, layout, checks.messages())
+                store.save(key, entry)
+    if entry is not None:
+        runner = jax.jit(entry.exported.call, compiler_options=options)
+        checks, layout = Checks(entry.messages), entry.layout
+    structure: list = []
+
+    def call(arrays, t):
+        results = runner(arrays, t)
+        n = layout["n_error"]
+        checks.raise_if_failed_flat(layout["error"], results[:n])
+        if not structure:
+            structure.append(jax.tree.structure(layout["out"]))
+        return jax.tree.unflatten(structure[0], results[n:])
+
+    return call
+
+
+def _export(flat: Callable, arrays, t) -> Any:
+    """`jax.export` of the program (its custom calls are the package's own FFI targets), or
+    `None` when it cannot be exported (then it runs as it was traced, and is not stored);
+    checkify's refusal is raised."""
+    disabled = [jax.export.DisabledSafetyCheck.custom_call(n) for n in registered_targets()]
+    try:
+        return jax.export.export(jax.jit(flat), disabled_checks=disabled)(arrays, t)
+    except ValueError as err:
+        if "Checkify does not support" in str(err):
+            raise
+        return None
+    except (TypeError, NotImplementedError):
+        return None

@@ -108,3 +108,55 @@ def test_a_second_process_compiles_no_frame_program(tmp_path):
     assert cold["lscm"][0] > 0 and cold["arap"][0] > 0  # the first process compiled them
     assert warm["lscm"][0] == 0 and warm["arap"][0] == 0, warm
     assert warm["lscm"][1] == cold["lscm"][1] and warm["arap"][1] == cold["arap"][1]
+
+
+# A fresh process's LSCM frame, and a CG solve that fails its run-time check, with the traced
+# programs stored beside the compilation cache (`jaxinterp._program_store`): prints how many
+# frame programs it traced, a digest of the frame and the failure's message.
+STORED = """
+import hashlib, json, sys
+import jax, numpy as np
+jax.config.update("jax_enable_x64", True)
+import jaxinterp as ji
+sys.path.insert(0, {tests!r})
+import meshes
+ji.use_compilation_cache({folder!r})
+traced = []
+def count(event, seconds, **kwargs):
+    if event.endswith("jaxpr_trace_duration") and kwargs.get("fun_name") == "flat":
+        traced.append(1)
+jax.monitoring.register_event_duration_secs_listener(count)
+V0, V1, F = meshes.disk_pair()
+X = np.asarray(ji.Interpolator(V0, V1, F, realize="lscm")(0.3))
+failing = ji.Interpolator(V0, V1, F, realize=ji.LSCM(solver=ji.CG(max_steps=1)))
+try:
+    failing(0.3)
+    message = "no error"
+except Exception as err:
+    message = type(err).__name__ + ": " + str(err)
+print(json.dumps([len(traced), hashlib.sha256(X.tobytes()).hexdigest(), message]))
+"""
+
+
+def test_a_second_process_traces_no_stored_program(tmp_path):
+    # The first process traces its two frame programs and stores them; the second loads both
+    # (it traces none), its frame is bit for bit the first one's, and the check that fails
+    # there names the same cause. A corrupt entry is traced again and written anew.
+    import json
+
+    folder = tmp_path / "xla"
+    code = STORED.format(tests=str(pathlib.Path(__file__).parent), folder=str(folder))
+    runs = []
+    for step in range(3):
+        if step == 2:
+            for entry in (folder / "jaxinterp-programs").iterdir():
+                entry.write_bytes(b"not a program")
+        proc = _run(code, {CACHE_ENV: "off"})
+        assert proc.returncode == 0, proc.stderr
+        runs.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    (cold, warm, corrupt) = runs
+    assert len(list((folder / "jaxinterp-programs").iterdir())) == 2
+    assert cold[0] == 2 and warm[0] == 0 and corrupt[0] == 2, runs
+    assert warm[1] == cold[1] == corrupt[1]
+    assert "EquinoxRuntimeError" in cold[2] and "conjugate gradients did not" in cold[2], cold[2]
+    assert warm[2] == cold[2] == corrupt[2]

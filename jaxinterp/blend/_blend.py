@@ -25,6 +25,7 @@ from typing import Literal, TypeAlias
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
 from ..geometry._intrinsic import safe_sqrt
@@ -287,6 +288,30 @@ def face_jacobians(
     a = power_of_two_scale(E0, axis=(-2, -1))
     b = power_of_two_scale(E1, axis=(-2, -1))
     return affine_jacobians(E0 / a, E1 / b) * (b / a)
+
+
+def face_jacobians_host(V0: np.ndarray, V1: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """`face_jacobians(V0, V1, F)` in NumPy, for concrete poses (an interpolator's set-up, with
+    no XLA program to compile): the same per-face power-of-two scales and formulas."""
+    E0, E1 = (np.stack([X[:, 1] - X[:, 0], X[:, 2] - X[:, 0]], axis=-1) for X in (V0[F], V1[F]))
+
+    def scale(E: np.ndarray) -> np.ndarray:  # `power_of_two_scale(E, axis=(-2, -1))`
+        m = np.max(np.abs(E), axis=(-2, -1), keepdims=True)
+        ok = (m > 0) & np.isfinite(m)
+        e = np.frexp(np.where(ok, m, 1.0))[1]
+        return np.where(ok, np.ldexp(np.ones_like(m), e - 1), 1.0)
+
+    a, b = scale(E0), scale(E1)
+    E0, E1 = E0 / a, E1 / b
+    det = E0[:, 0, 0] * E0[:, 1, 1] - E0[:, 0, 1] * E0[:, 1, 0]
+    adj = np.stack(
+        [
+            np.stack([E0[:, 1, 1], -E0[:, 0, 1]], axis=-1),
+            np.stack([-E0[:, 1, 0], E0[:, 0, 0]], axis=-1),
+        ],
+        axis=-2,
+    )
+    return (E1 @ (adj / det[:, None, None])) * (b / a)
 
 
 def singular_values(J: Float[ArrayLike, "*F 2 2"]) -> tuple[Float[Array, "*F"], Float[Array, "*F"]]:

@@ -232,3 +232,9 @@ def register_cpu_target(
         address = ctypes.cast(handler, ctypes.c_void_p).value
         jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(address), platform="cpu")
         _REGISTERED[name] = handler
+
+
+def registered_targets() -> tuple[str, ...]:
+    """The names of the FFI targets registered in this process (`register_cpu_target`)."""
+    with _LOCK:
+        return tuple(sorted(_REGISTERED))
