@@ -38,20 +38,20 @@ class CheckFailed(RuntimeError):
 
 class Checks:
     """The messages of the checks recorded while tracing one program (by number: a message, or
-    the messages of a branched check by index), and the reading of the error it returns. The
-    messages are plain strings, so that a stored program keeps them
-    (`jaxinterp._program_store`)."""
+    the sequence of a branched check's messages, indexed at run time), and the reading of the
+    error it returns. The messages are data (strings, or a sequence that builds them), so that
+    a stored program keeps them (`jaxinterp._program_store`)."""
 
-    def __init__(self, messages: Sequence[str | tuple[str, ...]] = ()) -> None:
-        self._messages: list[str | tuple[str, ...]] = list(messages)
+    def __init__(self, messages: Sequence[str | Sequence[str]] = ()) -> None:
+        self._messages: list[str | Sequence[str]] = list(messages)
         self._lock = threading.Lock()
 
     def add(self, message: str | Sequence[str]) -> int:
         with self._lock:
-            self._messages.append(message if isinstance(message, str) else tuple(message))
+            self._messages.append(message)  # a sequence may build its messages lazily
             return len(self._messages) - 1
 
-    def messages(self) -> list[str | tuple[str, ...]]:
+    def messages(self) -> list[str | Sequence[str]]:
         """The messages recorded so far, by number."""
         with self._lock:
             return list(self._messages)
@@ -174,6 +174,6 @@ def branched_error_if(
     checks = _RECORDING.get()
     if checks is None:
         return eqx.branched_error_if(x, pred, index, msgs)
-    k = checks.add(tuple(msgs))
+    k = checks.add(msgs)
     checkify.check(~jnp.any(pred), f"{_PREFIX}{k}: {{}}", index)
     return x
