@@ -202,7 +202,8 @@ class Programs:
         arrays = [x for x, d in zip(leaves, dynamic, strict=True) if d]
         static = tuple(x for x, d in zip(leaves, dynamic, strict=True) if not d)
         try:
-            run = self._program(fn, treedef, dynamic, static)
+            batch_checks = getattr(getattr(interp, "realization", None), "batch_checks", True)
+            run = self._program(fn, treedef, dynamic, static, batch_checks)
         except TypeError:  # an unhashable static leaf
             run = None
         quiet = QuietCallbackFailure()
@@ -229,7 +230,9 @@ class Programs:
         finally:
             CALLBACK_LOG.removeFilter(quiet)
 
-    def _program(self, fn: Callable, treedef, dynamic: tuple, static: tuple) -> Callable:
+    def _program(
+        self, fn: Callable, treedef, dynamic: tuple, static: tuple, batch_checks: bool = True
+    ) -> Callable:
         key = (fn, treedef, dynamic, static)
         run = self._compiled.get(key)  # TypeError for an unhashable static leaf
         if run is None:
@@ -239,7 +242,13 @@ class Programs:
                     if len(self._compiled) >= self.max_size:
                         del self._compiled[next(iter(self._compiled))]
                     run = self._compiled[key] = _compile(
-                        fn, treedef, dynamic, static, self.compiler_options, self._program_store()
+                        fn,
+                        treedef,
+                        dynamic,
+                        static,
+                        self.compiler_options,
+                        self._program_store(),
+                        batch_checks,
                     )
         return run
 
@@ -287,6 +296,7 @@ def _compile(
     static: tuple,
     options: dict | None = None,
     store: ProgramStore | None = None,
+    batch_checks: bool = True,
 ) -> Callable:
     """`jax.jit` of `fn` over the array leaves of an interpolator of this structure, with the
     XLA compiler `options`.
@@ -299,7 +309,8 @@ def _compile(
     and stored, and runs as the exported program. Where checkify cannot functionalize a program
     (it refuses a `vmap`-ed `while_loop`: the batches of the iterative realizations and
     solvers), the calls of that kind (every batch, or every single frame) run a program with
-    `equinox.error_if` without trying again, as do all of them in equinox's other
+    `equinox.error_if` without trying again (the batches of a realization that declares so,
+    `batch_checks=False`, without trying at all), as do all of them in equinox's other
     `EQX_ON_ERROR` modes (the checks act inside the program)."""
 
     def run(arrays, t):
@@ -311,7 +322,8 @@ def _compile(
     if ON_ERROR != "raise":
         return plain
     checked: dict[tuple, Callable] = {}  # by the arguments' shapes and dtypes
-    refused: set[int] = set()  # `ndim(t)` of the calls whose checks checkify refused
+    # `ndim(t)` of the calls whose checks checkify refused (or would: `batch_checks`)
+    refused: set[int] = set() if batch_checks else {1}
     lock = threading.Lock()
 
     def call(arrays, t):
@@ -363,12 +375,12 @@ def _checked(fn, run, treedef, static, arrays, t, avals, options, store) -> Call
             layout["n_error"] = len(errors)
             return (*errors, *leaves)
 
-        runner = jax.jit(flat, compiler_options=options)
-        if key is not None:
-            exported = _export(flat, arrays, t)
-            if exported is not None:
-                entry = Entry(exported, layout, checks.messages())
-                store.save(key, entry)
+        exported = None if key is None else _export(flat, arrays, t)
+        if exported is None:  # traced now (checkify's refusal raised here), compiled
+            runner = jax.jit(flat, compiler_options=options).trace(arrays, t).lower().compile()
+        else:
+            entry = Entry(exported, layout, checks.messages())
+            store.save(key, entry)
     if entry is not None:
         runner = jax.jit(entry.exported.call, compiler_options=options)
         checks, layout = Checks(entry.messages), entry.layout

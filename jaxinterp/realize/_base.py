@@ -57,11 +57,15 @@ class AbstractRealization(eqx.Module):
     - `pads`: True for a realization whose frame is unchanged (to rounding) on a padded mesh
       (`jaxinterp.realize._padded`), so that meshes of one size bucket share its compiled
       program (`jaxinterp.Programs(padding=...)`); False keeps every mesh at its own size.
+    - `batch_checks`: False for a realization whose batch of frames `checkify` cannot
+      functionalize (a `while_loop` under `vmap`, e.g. CETM's Newton iteration), so that
+      `jaxinterp.Programs` runs its batches with `equinox.error_if` without trying first.
     """
 
     blends_edge_lengths: ClassVar[bool] = False
     realizes_soup: ClassVar[bool] = False
     pads: ClassVar[bool] = False
+    batch_checks: ClassVar[bool] = True
     #: The strings that name this realization in `Interpolator(realize=...)` and the CLI's
     #: `--realize` (with the options `from_name(name)` gives); empty for an unnamed one.
     names: ClassVar[tuple[str, ...]] = ()

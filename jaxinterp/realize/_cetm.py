@@ -328,6 +328,8 @@ class CETM(AbstractRealization):
     """
 
     names: ClassVar[tuple[str, ...]] = ("cetm",)
+    # Its Newton iteration is a `while_loop`, which checkify refuses under `vmap`.
+    batch_checks: ClassVar[bool] = False
 
     blends_edge_lengths: ClassVar[bool] = True
     atol: float | None = None
