@@ -18,7 +18,8 @@ measures, in this order:
 - `igl.lscm`: libigl's LSCM of the source with the same two pins (median of 5), the baseline.
 
 Each size runs twice in new processes with the same cache folder (`ji.use_compilation_cache`):
-`cold` (the folder empty) and `warm` (filled by the cold run). The goals of the issue "Fast from
+`cold` (the folder empty) and `warm` (filled by the cold run: the compiled programs and, where
+the package stores them, the traced ones, `jaxinterp-programs`). The goals of the issue "Fast from
 the first call", on the 9k-face pair: build + first LSCM frame <= 100 x `igl.lscm` cold and
 <= 20 x warm; the first ARAP frame <= 3 x its steady frame + the LSCM figure; the first batch of
 16 <= 2 x the first frame.

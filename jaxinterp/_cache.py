@@ -17,6 +17,10 @@ for a concrete call hold none: the host factorization is an XLA FFI custom call 
 (`jaxinterp.solve._checks`). Two kinds are still compiled in every process: a batch whose
 checks sit in a `vmap`-ed `lax.while_loop` (CETM's Newton iteration, `CG` solves), which keeps
 `equinox.error_if`, and anything traced under the user's own `jax.jit`.
+
+Beside JAX's files, the folder `jaxinterp-programs` keeps the frame programs as traced and
+lowered (`jaxinterp._program_store`), so that a later process skips tracing them too; removing
+the folder clears both.
 """
 
 from __future__ import annotations
