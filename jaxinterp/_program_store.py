@@ -185,7 +185,7 @@ class ProgramStore:
                 [[list(shape), dtype] for shape, dtype in avals],
                 _canonical(compiler_options),
             ]
-        except NotStorable:
+        except Exception:  # noqa: BLE001  (NotStorable, or a structure it cannot read)
             return None
         if self._process is None:
             device = jax.devices()[0]

@@ -353,46 +353,53 @@ def _compile(
 
 def _checked(fn, run, treedef, static, arrays, t, avals, options, store) -> Callable:
     """The checked program of one argument shape: `call(arrays, t)` gives the frames, or
-    raises `CheckFailed`. Its flat results are the error's arrays, then the frames'."""
+    raises `CheckFailed`. Its flat results are the error's arrays, then the frames'. A stored
+    entry that this process cannot compile (another platform, a target not registered) is
+    traced again and written anew."""
     key = None if store is None else store.key(fn, treedef, static, avals, options, ON_ERROR)
     entry = None if key is None else store.load(key)
-    if entry is None:
-        checks, layout = Checks(), {}
-
-        def recorded(arrays, t):
-            with recording(checks):
-                return run(arrays, t)
-
-        program = checkify.checkify(recorded, errors=checkify.user_checks)
-
-        def flat(arrays, t):
-            error, out = program(arrays, t)
-            errors, layout["error"] = flatten_error(error)
-            leaves = jax.tree.leaves(out)
-            # The frames' structure as an instance with 0 leaves: a tree structure itself does
-            # not survive pickling (equinox's modules compare their sentinels by identity).
-            layout["out"] = jax.tree.map(lambda _: 0, out)
-            layout["n_error"] = len(errors)
-            return (*errors, *leaves)
-
-        exported = None if key is None else _export(flat, arrays, t)
-        if exported is None:  # traced now (checkify's refusal raised here), compiled
-            runner = jax.jit(flat, compiler_options=options).trace(arrays, t).lower().compile()
-        else:
-            entry = Entry(exported, layout, checks.messages())
-            store.save(key, entry)
     if entry is not None:
-        runner = jax.jit(entry.exported.call, compiler_options=options)
-        checks, layout = Checks(entry.messages), entry.layout
-    structure: list = []
+        try:
+            return _runner(
+                entry.exported.call, Checks(entry.messages), entry.layout, options, arrays, t
+            )
+        except Exception:  # noqa: BLE001  (any failure of a stored program: traced again)
+            entry = None
+    checks, layout = Checks(), {}
+
+    def recorded(arrays, t):
+        with recording(checks):
+            return run(arrays, t)
+
+    program = checkify.checkify(recorded, errors=checkify.user_checks)
+
+    def flat(arrays, t):
+        error, out = program(arrays, t)
+        errors, layout["error"] = flatten_error(error)
+        leaves = jax.tree.leaves(out)
+        # The frames' structure as an instance with 0 leaves: a tree structure itself does
+        # not survive pickling (equinox's modules compare their sentinels by identity).
+        layout["out"] = jax.tree.map(lambda _: 0, out)
+        layout["n_error"] = len(errors)
+        return (*errors, *leaves)
+
+    exported = None if key is None else _export(flat, arrays, t)
+    if exported is None:  # traced here (checkify's refusal is raised here)
+        return _runner(flat, checks, layout, options, arrays, t)
+    store.save(key, Entry(exported, layout, checks.messages()))
+    return _runner(exported.call, checks, layout, options, arrays, t)
+
+
+def _runner(flat: Callable, checks: Checks, layout: dict, options, arrays, t) -> Callable:
+    """`flat` compiled now for these arguments (ahead of its first call), and the call that
+    reads its results: the checks' error, then the frames."""
+    runner = jax.jit(flat, compiler_options=options).trace(arrays, t).lower().compile()
+    n, structure = layout["n_error"], jax.tree.structure(layout["out"])
 
     def call(arrays, t):
         results = runner(arrays, t)
-        n = layout["n_error"]
         checks.raise_if_failed_flat(layout["error"], results[:n])
-        if not structure:
-            structure.append(jax.tree.structure(layout["out"]))
-        return jax.tree.unflatten(structure[0], results[n:])
+        return jax.tree.unflatten(structure, results[n:])
 
     return call
 
