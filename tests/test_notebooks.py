@@ -2,9 +2,13 @@
 
 The kernel runs this interpreter (`sys.executable`, i.e. the project's venv): a kernelspec
 pointing at it is written to a temporary folder, whatever `python3` kernelspec is installed.
+The notebooks run one after another in one kernel, each from an empty namespace (`%reset -f`,
+its figures closed, the working folder its own): a notebook sees nothing another defined, but
+the kernel starts JAX once and keeps the programs it compiled, as a user's kernel does.
 """
 
 import json
+import os
 import pathlib
 import sys
 
@@ -32,8 +36,10 @@ def test_notebooks_exist():
 
 
 @pytest.fixture(scope="module")
-def kernel_spec_manager(tmp_path_factory):
+def kernel(tmp_path_factory):
+    """One started kernel (its manager) for every notebook of the module."""
     from jupyter_client.kernelspec import KernelSpecManager
+    from jupyter_client.manager import KernelManager
 
     root = tmp_path_factory.mktemp("kernels")
     spec = root / KERNEL
@@ -42,26 +48,30 @@ def kernel_spec_manager(tmp_path_factory):
     (spec / "kernel.json").write_text(
         json.dumps({"argv": argv, "display_name": "jaxinterp tests", "language": "python"})
     )
-    return KernelSpecManager(kernel_dirs=[str(root)])
+    km = KernelManager(
+        kernel_name=KERNEL, kernel_spec_manager=KernelSpecManager(kernel_dirs=[str(root)])
+    )
+    km.start_kernel(env={**os.environ, "MPLBACKEND": "Agg"}, cwd=str(root))
+    try:
+        yield km
+    finally:
+        km.shutdown_kernel(now=True)
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_notebook_runs(path, kernel_spec_manager, tmp_path, monkeypatch):
-    from jupyter_client.manager import KernelManager
-
+def test_notebook_runs(path, kernel, tmp_path):
     nb = nbformat.read(path, as_version=4)
     for cell in nb.cells:
         if cell.cell_type == "code":
             assert not cell.outputs and cell.execution_count is None, f"{path.name}: outputs"
-    monkeypatch.setenv("MPLBACKEND", "Agg")
-    km = KernelManager(kernel_name=KERNEL, kernel_spec_manager=kernel_spec_manager)
-    client = nbclient.NotebookClient(
-        nb,
-        km=km,
-        timeout=TIMEOUT,
-        allow_errors=False,
-        resources={"metadata": {"path": str(tmp_path)}},
+    # First, a cell of the test's own: an empty namespace, no figure left open, this
+    # notebook's own folder.
+    reset = (
+        "%reset -f\nimport matplotlib.pyplot as _plt, os as _os\n_plt.close('all')\n"
+        f"_os.chdir({str(tmp_path)!r})\ndel _plt, _os"
     )
+    nb.cells.insert(0, nbformat.v4.new_code_cell(reset))
+    client = nbclient.NotebookClient(nb, km=kernel, timeout=TIMEOUT, allow_errors=False)
     client.execute()  # raises CellExecutionError, naming the cell, on any error
     errors = [
         out

@@ -183,3 +183,29 @@ def test_compiler_options_reach_xla(pair):
         ji.Interpolator(V0, V1, F, programs=unknown)(0.5)
     with pytest.raises(ValueError, match="compiler_options must be a mapping"):
         ji.Programs(compiler_options=["xla_cpu_use_fusion_emitters"])
+
+
+@pytest.mark.parametrize("realize", ["lscm", "cetm"])  # a checked batch; the error_if one
+def test_the_chunks_of_a_new_batch_trace_its_program_once(pair, realize):
+    """An eager batch's chunks call a new program from several threads at once: it is traced
+    and lowered once (by the first of them; the others wait), not once per chunk."""
+    V0, V1, F = pair
+    n_faces = ji.Interpolator(V0, V1, F).padded.conn.F.shape[0]
+    programs = ji.Programs(threads=2, chunk_faces=2 * max(n_faces, F.shape[0]), store=False)
+    interp = ji.Interpolator(V0, V1, F, realize=realize, programs=programs)
+    traced = []
+
+    def listen(event, duration, **kwargs):
+        if event.startswith("/jax/core/compile/"):
+            traced.append((event.rsplit("/", 1)[1], kwargs.get("fun_name")))
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        frames = interp(np.linspace(0.1, 0.9, 4))  # two chunks of two frames, in two threads
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert frames.shape == (4, *V0.shape)
+    name = "flat" if realize == "lscm" else "run"
+    for step in ("jaxpr_trace_duration", "jaxpr_to_mlir_module_duration"):
+        fun = name if step == "jaxpr_trace_duration" else f"jit({name})"
+        assert traced.count((step, fun)) == 1, traced
