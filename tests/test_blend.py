@@ -21,7 +21,7 @@ from conftest import data_path
 from hypothesis import assume, given, settings, strategies as st
 
 import jaxinterp as ji
-from jaxinterp.blend._blend import singular_values
+from jaxinterp.blend._blend import face_jacobians, face_jacobians_host, singular_values
 
 BLENDS = ("log", "linear", "sqrt")
 
@@ -350,6 +350,10 @@ lengths = st.floats(1e-3, 1e3)
 @HYP
 @given(l0=lengths, l1=lengths, t=unit_times, blend=st.sampled_from(BLENDS))
 def test_edge_lengths_closed_form_and_symmetry(l0, l1, t, blend):
+    # A time whose complement is exact as well (Sterbenz), so that swapping the ends is exactly
+    # a swap: otherwise the rounding of 1 - t alone moves the swapped lengths (by 1e-11 at
+    # t = 1e-8, l0 = 0.25, l1 = 100, linear blending).
+    t = 1.0 - (1.0 - t)
     got = float(blend_edge_lengths(l0, l1, t, blend))
     assert got == pytest.approx(edge_closed_form(l0, l1, t, blend), rel=1e-13)
     swapped = float(blend_edge_lengths(l1, l0, 1.0 - t, blend))
@@ -665,3 +669,26 @@ def test_singular_values_closed_form(J):
     # orientation reversing: s2 carries the sign of det
     s1m, s2m = (float(s) for s in singular_values(np.diag([1.0, -1.0]) @ J))
     np.testing.assert_allclose([s1m, -s2m], ref, rtol=0, atol=1e-13 * ref[0])
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_host_face_jacobians_are_the_traced_ones(dtype):
+    """The set-up's NumPy Jacobians (a concrete interpolator's, no compiled program) equal the
+    `jax.numpy` ones that a traced interpolator computes, with the same power-of-two scales,
+    on a mesh whose faces span twelve orders of magnitude in size, two of them degenerate."""
+    import meshes
+
+    V, F = meshes.disk(3)
+    V1 = meshes.smooth_deformation(V, F, strength=0.5, angle=0.6)
+    scale = 10.0 ** np.linspace(-6, 6, V.shape[0])[:, None]
+    V0, V1 = (V * scale).astype(dtype), (V1 * scale[::-1]).astype(dtype)
+    V0[F[0, 2]] = V0[F[0, 1]]  # the faces of that edge degenerate: no finite Jacobian
+    host = face_jacobians_host(V0, V1, F)
+    with jax.numpy_dtype_promotion("standard"):
+        traced = np.asarray(jax.jit(face_jacobians)(V0, V1, F))
+    assert host.dtype == traced.dtype == dtype
+    finite = np.isfinite(traced).all(axis=(1, 2))
+    assert not finite[0] and finite.sum() >= F.shape[0] - 2
+    np.testing.assert_array_equal(np.isfinite(host), np.isfinite(traced))
+    rtol = 1e-13 if dtype == np.float64 else 1e-5
+    np.testing.assert_allclose(host[finite], traced[finite], rtol=rtol, atol=0)

@@ -311,7 +311,8 @@ def face_jacobians_host(V0: np.ndarray, V1: np.ndarray, F: np.ndarray) -> np.nda
         ],
         axis=-2,
     )
-    return (E1 @ (adj / det[:, None, None])) * (b / a)
+    with np.errstate(divide="ignore", invalid="ignore"):  # a degenerate face, as jax.numpy
+        return (E1 @ (adj / det[:, None, None])) * (b / a)
 
 
 def singular_values(J: Float[ArrayLike, "*F 2 2"]) -> tuple[Float[Array, "*F"], Float[Array, "*F"]]:
