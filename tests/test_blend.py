@@ -21,7 +21,7 @@ from conftest import data_path
 from hypothesis import assume, given, settings, strategies as st
 
 import jaxinterp as ji
-from jaxinterp.blend._blend import face_jacobians, face_jacobians_host, singular_values
+from jaxinterp.blend._blend import face_jacobians_host, singular_values
 
 BLENDS = ("log", "linear", "sqrt")
 
@@ -685,7 +685,7 @@ def test_host_face_jacobians_are_the_traced_ones(dtype):
     V0[F[0, 2]] = V0[F[0, 1]]  # the faces of that edge degenerate: no finite Jacobian
     host = face_jacobians_host(V0, V1, F)
     with jax.numpy_dtype_promotion("standard"):
-        traced = np.asarray(jax.jit(face_jacobians)(V0, V1, F))
+        traced = np.asarray(face_jacobians(V0, V1, F))
     assert host.dtype == traced.dtype == dtype
     finite = np.isfinite(traced).all(axis=(1, 2))
     assert not finite[0] and finite.sum() >= F.shape[0] - 2
