@@ -21,7 +21,7 @@ A symmetric positive-definite 2x2 metric `g` is handled in the same way through 
 `mu +- delta`, `mu = tr(g)/2`, `delta = |((g00 - g11) + 2 i g01) / 2|`.
 """
 
-from typing import Literal, TypeAlias
+from typing import Any, Literal, TypeAlias
 
 import jax
 import jax.numpy as jnp
@@ -29,7 +29,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
 from ..geometry._intrinsic import safe_sqrt
-from ..geometry._scale import power_of_two_scale
+from ..geometry._scale import power_of_two_scale, power_of_two_scale_host
 
 Blend: TypeAlias = Literal["log", "linear", "sqrt"]
 BLENDS: tuple[str, ...] = ("log", "linear", "sqrt")
@@ -251,13 +251,16 @@ def face_edges(V: Float[ArrayLike, "V 2"], F: Int[ArrayLike, "F 3"]) -> Float[Ar
     return triangle_edges(jnp.asarray(V)[jnp.asarray(F)])
 
 
-def affine_jacobians(E0: Float[Array, "F 2 2"], E1: Float[Array, "F 2 2"]) -> Float[Array, "F 2 2"]:
-    """`E1 E0^{-1}` per face: the linear part of the map taking edge matrices `E0` to `E1`."""
+def affine_jacobians(
+    E0: Float[Array, "F 2 2"], E1: Float[Array, "F 2 2"], xp: Any = jnp
+) -> Float[Array, "F 2 2"]:
+    """`E1 E0^{-1}` per face: the linear part of the map taking edge matrices `E0` to `E1`
+    (`xp`: `jax.numpy`, or `numpy` for concrete arrays)."""
     det = E0[:, 0, 0] * E0[:, 1, 1] - E0[:, 0, 1] * E0[:, 1, 0]
-    adj = jnp.stack(
+    adj = xp.stack(
         [
-            jnp.stack([E0[:, 1, 1], -E0[:, 0, 1]], axis=-1),
-            jnp.stack([-E0[:, 1, 0], E0[:, 0, 0]], axis=-1),
+            xp.stack([E0[:, 1, 1], -E0[:, 0, 1]], axis=-1),
+            xp.stack([-E0[:, 1, 0], E0[:, 0, 0]], axis=-1),
         ],
         axis=-2,
     )
@@ -294,25 +297,10 @@ def face_jacobians_host(V0: np.ndarray, V1: np.ndarray, F: np.ndarray) -> np.nda
     """`face_jacobians(V0, V1, F)` in NumPy, for concrete poses (an interpolator's set-up, with
     no XLA program to compile): the same per-face power-of-two scales and formulas."""
     E0, E1 = (np.stack([X[:, 1] - X[:, 0], X[:, 2] - X[:, 0]], axis=-1) for X in (V0[F], V1[F]))
-
-    def scale(E: np.ndarray) -> np.ndarray:  # `power_of_two_scale(E, axis=(-2, -1))`
-        m = np.max(np.abs(E), axis=(-2, -1), keepdims=True)
-        ok = (m > 0) & np.isfinite(m)
-        e = np.frexp(np.where(ok, m, 1.0))[1]
-        return np.where(ok, np.ldexp(np.ones_like(m), e - 1), 1.0)
-
-    a, b = scale(E0), scale(E1)
-    E0, E1 = E0 / a, E1 / b
-    det = E0[:, 0, 0] * E0[:, 1, 1] - E0[:, 0, 1] * E0[:, 1, 0]
-    adj = np.stack(
-        [
-            np.stack([E0[:, 1, 1], -E0[:, 0, 1]], axis=-1),
-            np.stack([-E0[:, 1, 0], E0[:, 0, 0]], axis=-1),
-        ],
-        axis=-2,
-    )
+    a = power_of_two_scale_host(E0, axis=(-2, -1))
+    b = power_of_two_scale_host(E1, axis=(-2, -1))
     with np.errstate(divide="ignore", invalid="ignore"):  # a degenerate face, as jax.numpy
-        return (E1 @ (adj / det[:, None, None])) * (b / a)
+        return affine_jacobians(E0 / a, E1 / b, xp=np) * (b / a)
 
 
 def singular_values(J: Float[ArrayLike, "*F 2 2"]) -> tuple[Float[Array, "*F"], Float[Array, "*F"]]:

@@ -80,5 +80,13 @@ def unit_scaled(V: np.ndarray) -> np.ndarray:
     m = float(np.max(np.abs(V))) if V.size else 0.0
     if not (m > 0 and np.isfinite(m)):
         return V
-    _, e = np.frexp(m)
-    return V / np.ldexp(1.0, int(e) - 1)
+    return V / float(power_of_two_scale_host(m))
+
+
+def power_of_two_scale_host(x: np.ndarray | float, axis: int | tuple[int, ...] | None = None):
+    """`power_of_two_scale(x, axis)` in NumPy (set-up on concrete arrays, no XLA program): the
+    same values, in `x`'s floating dtype."""
+    m = np.max(np.abs(np.asarray(x)), axis=axis, keepdims=True)
+    ok = (m > 0) & np.isfinite(m)
+    e = np.frexp(np.where(ok, m, 1.0))[1]
+    return np.where(ok, np.ldexp(np.ones_like(m), e - 1), np.ones_like(m))
