@@ -7,7 +7,10 @@ realization runs every frame of the batch to the slowest one's iteration count. 
 are cut into chunks of at most about `CHUNK_FACES` faces in all (large meshes: a few frames a
 chunk; small ones: a chunk per thread, where `vmap` saves dispatch). Each chunk is the same
 compiled computation as the whole batch (the last chunk padded with copies of the last time),
-so the frames are those of one `vmap`-ed call.
+so the frames are those of one `vmap`-ed call. A chunk of one frame of an interpolator runs
+the single frame's program instead (a `vmap`-ed call gives the single calls' frames, up to the
+rounding of other kernels): a batch of one or two frames of a small mesh, or any batch of a
+mesh of more than `CHUNK_FACES // 2` faces, compiles no program beyond the single frame's.
 """
 
 import concurrent.futures
@@ -41,16 +44,21 @@ def in_chunks(
     threads: int,
     join: Callable,
     chunk_faces: int = CHUNK_FACES,
+    by_frame: bool = False,
 ):
     """The frames of the times `t` (1-D), `run(arrays, ts)` on chunks of them in the threads of
     `pool()` (made only when there are two chunks or more), joined by `join(frames, T)` (a
-    compiled `concatenate`). A run-time error of a chunk is raised readably, naming the chunk's
-    frames."""
+    compiled `concatenate`). With `by_frame` (`run` of a 1-D `t` is the `vmap` of `run` over
+    its times), a chunk of one frame is `run(arrays, t[i])`, of a scalar `t`. A run-time error
+    of a chunk is raised readably, naming the chunk's frames."""
     T = t.shape[0]
     k, c = chunks(T, n_faces, threads, chunk_faces)
-    if k == 1:
+    single = by_frame and c == 1
+    if k == 1 and not single:
         return finished(run(arrays, t))
     padded = np.concatenate([t, np.repeat(t[-1:], k * c - T)]).reshape(k, c)
+    if single:
+        padded = padded[:, 0]
 
     def one(i: int):
         try:
@@ -58,9 +66,12 @@ def in_chunks(
         except RUNTIME_ERRORS as err:
             raise readable(err, t[i * c : (i + 1) * c], i * c, chunk=True) from None
 
-    return join(list(pool().map(one, range(k))), T)
+    frames = [one(0)] if k == 1 else list(pool().map(one, range(k)))
+    return join(frames, T, single)
 
 
-def concatenate(frames: list, T: int):
-    """The first `T` frames of the chunks `frames` (compiled with `T` static: one dispatch)."""
-    return jax.tree.map(lambda *xs: jnp.concatenate(xs)[:T], *frames)
+def concatenate(frames: list, T: int, stack: bool = False):
+    """The first `T` frames of the chunks `frames`, or with `stack` the `T` single frames
+    `frames` (compiled with `T` and `stack` static: one dispatch)."""
+    join = jnp.stack if stack else jnp.concatenate
+    return jax.tree.map(lambda *xs: join(xs)[:T], *frames)

@@ -260,7 +260,8 @@ class Interpolator(eqx.Module):
             return unpadded(frames, self.conn.n_vertices)
         ts = np.asarray(t)
         frames = unpadded(
-            self.programs(_frames_eager, run, ts, traced=_frames), self.conn.n_vertices
+            self.programs(_frames_eager, run, ts, traced=_frames, by_frame=True),
+            self.conn.n_vertices,
         )
         _raise_if_not_finite(self.realization, ts, frames)
         return frames

@@ -117,7 +117,7 @@ class Programs:
         self._padded: dict[int, tuple[weakref.ref, Any]] = {}
         self._pool: _FrameThreads | None = None
         self._lock = threading.Lock()
-        self._join = jax.jit(concatenate, static_argnums=1)
+        self._join = jax.jit(concatenate, static_argnums=(1, 2))
 
     @classmethod
     def shared(cls) -> "Programs":
@@ -152,7 +152,7 @@ class Programs:
             self._filtered.clear()
             self._padded.clear()
             pool, self._pool = self._pool, None
-            self._join = jax.jit(concatenate, static_argnums=1)
+            self._join = jax.jit(concatenate, static_argnums=(1, 2))
             if pool is not None:
                 pool.retire()
 
@@ -188,10 +188,17 @@ class Programs:
             return self._filtered[fn]
 
     def __call__(
-        self, fn: Callable, interp: Any, t: np.ndarray, traced: Callable | None = None
+        self,
+        fn: Callable,
+        interp: Any,
+        t: np.ndarray,
+        traced: Callable | None = None,
+        by_frame: bool = False,
     ) -> Any:
         """`fn(interp, t)` compiled, for a concrete `t` (a scalar or 1-D NumPy array); an eager
-        batch on the CPU runs in chunks. A run-time check that fails raises
+        batch on the CPU runs in chunks. With `by_frame` (`fn` of a 1-D `t` is the `vmap` of
+        `fn` over its times, as the frames are), a chunk of one frame runs `fn`'s program of a
+        scalar `t` (`jaxinterp._batching.in_chunks`). A run-time check that fails raises
         `equinox.EquinoxRuntimeError` with its message (and, for a batch, the frames solved).
         An interpolator with traced leaves (under a transformation) goes through
         `filtered(traced or fn)`, traced into the caller's program."""
@@ -211,7 +218,11 @@ class Programs:
         try:
             if run is None:
                 return finished(self.filtered(fn)(interp, t))
-            if np.ndim(t) == 1 and len(t) > 1 and jax.default_backend() == "cpu":
+            if (
+                np.ndim(t) == 1
+                and len(t) > (0 if by_frame else 1)
+                and jax.default_backend() == "cpu"
+            ):
                 return in_chunks(
                     run,
                     arrays,
@@ -221,6 +232,7 @@ class Programs:
                     self.threads,
                     self._join,
                     self.chunk_faces,
+                    by_frame,
                 )
             return finished(run(arrays, t))
         except eqx.EquinoxRuntimeError:

@@ -209,3 +209,36 @@ def test_the_chunks_of_a_new_batch_trace_its_program_once(pair, realize):
     for step in ("jaxpr_trace_duration", "jaxpr_to_mlir_module_duration"):
         fun = name if step == "jaxpr_trace_duration" else f"jit({name})"
         assert traced.count((step, fun)) == 1, traced
+
+
+def test_one_frame_chunks_run_the_single_frame_program(pair):
+    """An eager batch cut into chunks of one frame (a mesh of more than half `chunk_faces`
+    faces; a batch of two frames of a small one) runs the single frame's program on each: no
+    batch program is traced, and the frames are the single frames, and those of the `vmap`-ed
+    batch."""
+    V0, V1, F = pair
+    n_faces = ji.Interpolator(V0, V1, F).padded.conn.F.shape[0]
+    programs = ji.Programs(threads=2, chunk_faces=n_faces, store=False)  # one frame a chunk
+    interp = ji.Interpolator(V0, V1, F, programs=programs)
+    ts = np.asarray([0.1, 0.5, 0.9])
+    singles = [np.asarray(interp(t)) for t in ts]
+    traced = []
+
+    def listen(event, duration, **kwargs):
+        if event.endswith("jaxpr_trace_duration"):
+            traced.append(kwargs.get("fun_name"))
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        frames = interp.solve(ts)
+        one = interp.solve(ts[:1])  # a batch of one frame, too
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert "flat" not in traced and "run" not in traced, traced
+    np.testing.assert_array_equal(np.asarray(frames.vertices), np.stack(singles))
+    np.testing.assert_array_equal(np.asarray(one.vertices), singles[:1])
+    assert all(np.shape(v) == (3,) for v in frames.stats.values()), frames.stats
+    whole = ji.Interpolator(V0, V1, F, programs=ji.Programs(threads=1, store=False)).solve(ts)
+    np.testing.assert_allclose(np.asarray(frames.vertices), np.asarray(whole.vertices), atol=1e-12)
+    for key, value in whole.stats.items():
+        np.testing.assert_allclose(np.asarray(frames.stats[key]), np.asarray(value), atol=1e-12)
