@@ -82,7 +82,7 @@ def count(event, **kwargs):
         counts[event] += 1
 jax.monitoring.register_event_listener(count)
 V0, V1, F = meshes.disk_pair()
-for realize, times in (("lscm", [0.3, np.array([0.2, 0.7])]), ("arap", [0.3])):
+for realize, times in (("lscm", [0.3, np.array([0.2, 0.5, 0.7])]), ("arap", [0.3])):
     interp = ji.Interpolator(V0, V1, F, realize=realize)
     before = dict(counts)
     X = np.concatenate([np.asarray(interp(t)).ravel() for t in times])

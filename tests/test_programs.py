@@ -45,10 +45,10 @@ def test_interpolators_of_one_size_share_their_programs(pair, caplog):
     programs = ji.Programs()
     a = ji.Interpolator(V0, V1, F, programs=programs)
     a(0.3)
-    a(np.array([0.2, 0.4]))
+    a(np.array([0.2, 0.4, 0.6]))  # chunks of two frames: a batch program
     assert len(programs) == 1 and a.programs is programs
     b = ji.Interpolator(2 * V0, V1 + 1, F, programs=programs)  # other vertices, same size
-    assert _compiles(caplog, lambda: (b(0.3), b(np.array([0.2, 0.4])))) == 0
+    assert _compiles(caplog, lambda: (b(0.3), b(np.array([0.2, 0.4, 0.6])))) == 0
     assert len(programs) == 1
     np.testing.assert_allclose(np.asarray(b(0.0)), 2 * V0, atol=1e-9)
     # By default every interpolator shares `Programs.shared()`.
